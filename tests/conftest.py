@@ -1,0 +1,20 @@
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+@pytest.fixture
+def sphere_xyz(tmp_path):
+    """An oriented point cloud of a sphere (centre (0.3, -0.2, 0.1), radius 0.7)
+    in SIREN format, off-centre so the normalisation has something to undo."""
+    rng = np.random.default_rng(1)
+    n = rng.normal(size=(4000, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    path = tmp_path / "sphere.xyz"
+    np.savetxt(path, np.hstack([n * 0.7 + [0.3, -0.2, 0.1], n]), fmt="%.7f")
+    return path

@@ -1,0 +1,127 @@
+"""The bad-input contract: one 'error:' line, exit status 2, no traceback, nothing written."""
+import subprocess
+import sys
+
+import pytest
+import torch
+
+import sp_sdf
+from conftest import ROOT
+
+GOOD = "0 0 0 1 0 0\n1 0 0 0 1 0\n0 1 0 0 0 1\n0 0 1 1 1 1\n"
+BAD_FILES = {  # file name, contents, words the message must contain
+    "empty": ("e.xyz", "", ["empty"]),
+    "blank": ("b.xyz", "\n\n  \n", ["empty"]),
+    "columns": ("c.xyz", GOOD + "1 2 3 4 5\n", ["line 5", "expected 6", "got 5"]),
+    "two columns": ("t.xyz", "1 2\n3 4\n", ["line 1", "3 or 6"]),
+    "text": ("x.xyz", GOOD[:24] + "1 0 zero 0 1 0\n", ["line 3", "not a number", "zero"]),
+    "nan": ("n.xyz", GOOD + "nan 0 0 1 0 0\n", ["line 5", "NaN"]),
+    "inf": ("i.xyz", GOOD + "0 0 0 1 0 inf\n", ["line 5", "infinite"]),
+    "zero normal": ("z.xyz", GOOD + "\n0 0 0 0 0 0\n", ["line 6", "zero-length normal"]),
+    "one place": ("p.xyz", "1 1 1 0 0 1\n1 1 1 0 1 0\n", ["same place"]),
+    "extension": ("a.txt", GOOD, ["unsupported extension", ".txt"]),
+    "binary": ("bin.xyz", b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", ["text"]),
+    "no normals for siren": ("3.xyz", "0 0 0\n1 0 0\n0 1 0\n", ["no normals", "--loss hotspot"]),
+    "broken mesh": ("m.obj", "this is not an obj\n", ["mesh"]),
+    "broken ply": ("m.ply", "ply\nformat nonsense\n", ["mesh"]),
+}
+BAD_OPTIONS = {
+    "negative iters": (["--iters", "-5"], ["--iters", ">= 1"]),
+    "zero batch": (["--batch", "0"], ["--batch"]),
+    "negative alpha": (["--alpha", "-0.1"], ["--alpha", ">= 0"]),
+    "resolution 1": (["--resolution", "1"], ["--resolution", ">= 2"]),
+    "unknown noise": (["--noise", "gauss"], ["--noise", "gauss"]),
+    "unknown loss": (["--loss", "l2"], ["--loss"]),
+    "unknown option": (["--learning-rate", "1"], ["--learning-rate"]),
+    "not a number": (["--lr", "fast"], ["--lr", "fast"]),
+    "nan lr": (["--lr", "nan"], ["--lr"]),
+    "zero lr": (["--lr", "0"], ["--lr", "> 0"]),
+    "sp fraction": (["--sp-frac", "1.5"], ["--sp-frac", "<= 1"]),
+    "skip too deep": (["--skip", "5"], ["--skip"]),
+    "table too big": (["--log2-table", "40"], ["--log2-table"]),
+    "finest below base": (["--finest-res", "8"], ["--finest-res"]),
+    "negative weight": (["--w-normal", "-1"], ["--w-normal"]),
+    "unknown preset": (["--preset", "huge"], ["--preset"]),
+}
+
+
+def expect_error(capsys, argv, words, out):
+    with pytest.raises(SystemExit) as e:
+        sp_sdf.main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not out.exists() or not any(out.iterdir())  # nothing written
+
+
+@pytest.mark.parametrize("case", BAD_FILES)
+def test_bad_files(tmp_path, capsys, case):
+    name, text, words = BAD_FILES[case]
+    path = tmp_path / name
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    out = tmp_path / "out"
+    expect_error(capsys, [str(path), "--out", str(out)], [name] + words, out)
+    assert path.read_bytes() == (text if isinstance(text, bytes) else text.encode())  # untouched
+
+
+def test_missing_file(tmp_path, capsys):
+    expect_error(capsys, [str(tmp_path / "nope.xyz"), "--out", str(tmp_path / "o")],
+                 ["nope.xyz", "no such file"], tmp_path / "o")
+
+
+@pytest.mark.parametrize("case", BAD_OPTIONS)
+def test_bad_options(tmp_path, capsys, sphere_xyz, case):
+    args, words = BAD_OPTIONS[case]
+    out = tmp_path / "out"
+    expect_error(capsys, [str(sphere_xyz), "--out", str(out), *args], words, out)
+
+
+def test_unwritable_output_folder(tmp_path, capsys, sphere_xyz):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    expect_error(capsys, [str(sphere_xyz), "--out", str(blocker)], ["--out", "not a folder"], tmp_path / "none")
+    expect_error(capsys, [str(sphere_xyz), "--out", str(blocker / "sub")], ["--out", "cannot write"],
+                 tmp_path / "none")
+    assert blocker.read_text() == "x"
+
+
+def test_output_folder_holding_the_input_is_refused(tmp_path, capsys, sphere_xyz):
+    mesh = tmp_path / "mesh.ply"
+    import trimesh
+    trimesh.creation.icosphere().export(mesh)
+    before = mesh.read_bytes()
+    with pytest.raises(SystemExit) as e:
+        sp_sdf.main([str(mesh), "--out", str(tmp_path)])
+    assert e.value.code == 2 and "would overwrite the input" in capsys.readouterr().err
+    assert mesh.read_bytes() == before
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_unavailable_device(tmp_path, capsys, sphere_xyz):
+    expect_error(capsys, [str(sphere_xyz), "--out", str(tmp_path / "o"), "--device", "cuda"],
+                 ["--device cuda", "not available"], tmp_path / "o")
+
+
+def test_the_command_line_itself(tmp_path):
+    """Through a real process: the message is one line on stderr, exit status 2."""
+    bad = tmp_path / "bad.xyz"
+    bad.write_text("1 2 3 4\n")
+    r = subprocess.run([sys.executable, str(ROOT / "sp_sdf.py"), str(bad), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().splitlines() == [f"error: {bad}: line 1: expected 3 or 6 numbers, got 4"]
+    assert not (tmp_path / "o").exists()
+
+
+def test_every_settings_knob_is_an_option():
+    p = sp_sdf.make_parser()
+    options = {a.dest for a in p._actions}
+    import dataclasses
+    assert {f.name for f in dataclasses.fields(sp_sdf.Settings)} <= options
+    s, inp, out = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--iters", "7", "--no-smoothstep"])
+    assert (s.hidden, s.layers, s.skip, s.batch, s.iters, s.lr) == (256, 6, 4, 250_000, 7, 1e-4)
+    assert out.endswith("x") and inp == "x.xyz"

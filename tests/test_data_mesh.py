@@ -1,0 +1,114 @@
+"""Reading inputs, marching cubes and a short end-to-end fit."""
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+import sp_sdf
+
+
+def test_xyz_is_normalised_to_diagonal_1_9_at_the_origin(sphere_xyz):
+    cloud = sp_sdf.load_input(sphere_xyz, sp_sdf.Settings())
+    raw = np.loadtxt(sphere_xyz)
+    lo, hi = cloud.points.min(0), cloud.points.max(0)
+    assert np.allclose((lo + hi) / 2, 0, atol=1e-6)
+    assert np.linalg.norm(hi - lo) == pytest.approx(1.9, rel=1e-6)
+    # the inverse map recovers the file's coordinates, and normals are unchanged unit vectors
+    assert np.allclose(cloud.points / cloud.scale + cloud.center, raw[:, :3], atol=1e-6)
+    assert np.allclose(cloud.normals, raw[:, 3:], atol=1e-6)
+
+
+def test_normals_are_renormalised_and_xyz_without_normals_reads(tmp_path):
+    p = tmp_path / "a.xyz"
+    p.write_text("0 0 0 2 0 0\n1 0 0 0 0 -3\n\n# a comment\n0 1 1 1 1 0\n")
+    cloud = sp_sdf.load_input(p, sp_sdf.Settings())
+    assert np.allclose(np.linalg.norm(cloud.normals, axis=1), 1)
+    assert np.allclose(cloud.normals[1], [0, 0, -1])
+    q = tmp_path / "b.xyz"
+    q.write_text("0 0 0\n1 2 3\n")
+    assert sp_sdf.load_input(q, sp_sdf.Settings()).normals is None
+
+
+def test_input_noise_has_the_requested_size(sphere_xyz):
+    clean = sp_sdf.load_input(sphere_xyz, sp_sdf.Settings())
+    noisy = sp_sdf.load_input(sphere_xyz, sp_sdf.Settings(input_noise=0.01))
+    assert (noisy.points - clean.points).std() == pytest.approx(0.01 * 1.9, rel=0.05)
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".ply", ".off", ".stl"])
+def test_mesh_inputs_are_sampled_with_outward_normals(tmp_path, suffix):
+    box = trimesh.creation.box(extents=(2.0, 1.0, 0.5))
+    box.apply_translation((5, 0, 0))
+    path = tmp_path / ("box" + suffix)
+    box.export(path)
+    cloud = sp_sdf.load_input(path, sp_sdf.Settings(mesh_points=3000))
+    assert cloud.points.shape == (3000, 3) and cloud.gt_mesh is not None
+    pts = cloud.points / cloud.scale + cloud.center
+    # every sample lies on a face of the box, and its normal is that face's outward axis
+    local = (pts - (5, 0, 0)) / (1.0, 0.5, 0.25)
+    on_face = np.isclose(np.abs(local).max(1), 1, atol=1e-5)
+    assert on_face.all()
+    axis = np.abs(local).argmax(1)
+    assert np.allclose(cloud.normals[np.arange(3000), axis], np.sign(local[np.arange(3000), axis]))
+
+
+def test_marching_cubes_of_an_analytic_sphere(tmp_path):
+    res, r = 64, 0.6
+    axis = np.linspace(-1, 1, res)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    values = (np.sqrt(x ** 2 + y ** 2 + z ** 2) - r).astype(np.float32)
+    center, scale = np.array([10.0, -2.0, 3.0]), 0.25  # original = normalised / scale + center
+    cloud = sp_sdf.PointCloud(np.zeros((1, 3), np.float32), None, center, scale)
+    mesh = sp_sdf.extract_mesh(values, cloud)
+    radius = np.linalg.norm(mesh.vertices - center, axis=1) * scale
+    voxel = 2 / (res - 1)
+    assert np.abs(radius - r).max() < voxel
+    assert mesh.is_watertight and mesh.volume > 0  # faces wind outward
+    assert mesh.volume * scale ** 3 == pytest.approx(4 / 3 * np.pi * r ** 3, rel=0.02)
+
+
+def test_grid_evaluation_matches_pointwise_evaluation():
+    s = sp_sdf.Settings(levels=4, log2_table=10, base_res=4, finest_res=32, hidden=16)
+    torch.manual_seed(0)
+    field = sp_sdf.SDFField(s)
+    with torch.no_grad():
+        field.encoding.table.normal_()
+    grid = sp_sdf.evaluate_grid(field, 9, chunk=100)  # chunks that do not divide 9^3
+    axis = torch.linspace(-1, 1, 9)
+    i, j, k = 2, 7, 4
+    with torch.no_grad():
+        want = field(torch.tensor([[axis[i], axis[j], axis[k]]])).item()
+    assert grid[i, j, k] == pytest.approx(want, abs=1e-6)
+
+
+FAST = ["--iters", "100", "--batch", "1500", "--levels", "6", "--log2-table", "14",
+        "--finest-res", "128", "--hidden", "32", "--resolution", "48", "--lr-table", "3e-3"]
+
+
+def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
+    out = tmp_path / "out"
+    sp_sdf.main([str(sphere_xyz), "--out", str(out), *FAST])
+    mesh = trimesh.load(out / "mesh.ply")
+    # the sphere of the fixture: centre (0.3, -0.2, 0.1), radius 0.7, diagonal 2 * 0.7 * sqrt(3)
+    dist = np.abs(np.linalg.norm(mesh.vertices - [0.3, -0.2, 0.1], axis=1) - 0.7)
+    diagonal = 2 * 0.7 * np.sqrt(3)
+    # (at this tiny budget a small false sheet may float near the surface for some
+    # seeds, so the bound is on the mean and the median, not the maximum)
+    assert dist.mean() < 0.01 * diagonal and np.median(dist) < 0.005 * diagonal
+    # the other outputs
+    rows = (out / "losses.csv").read_text().splitlines()
+    assert rows[0] == "step,seconds,alpha,total,surface,normal,eikonal,offsurface"
+    assert len(rows) == 101
+    last = [float(v) for v in rows[-1].split(",")]
+    assert last[3] == pytest.approx(sum(last[4:]), rel=1e-5)
+    seconds = [float(r.split(",")[1]) for r in rows[1:]]
+    assert all(a < b for a, b in zip(seconds, seconds[1:]))
+    state = torch.load(out / "model.pt", weights_only=True)
+    s = sp_sdf.parse_args([str(sphere_xyz), *FAST])[0]
+    field = sp_sdf.SDFField(s)
+    field.load_state_dict(state)
+    normalised = (torch.tensor(mesh.vertices[:50], dtype=torch.float32) - torch.tensor([0.3, -0.2, 0.1])) \
+        * sp_sdf.load_input(sphere_xyz, s).scale
+    with torch.no_grad():
+        assert field(normalised).abs().max() < 0.01  # the loaded model's zero set is the mesh
+    assert set(p.name for p in out.iterdir()) == set(sp_sdf.OUTPUT_FILES)

@@ -1,0 +1,190 @@
+"""The hash encoding and the field, against independent computations."""
+import itertools
+import math
+
+import pytest
+import torch
+
+import sp_sdf
+
+SMALL = dict(levels=4, features=2, log2_table=10, base_res=4, finest_res=40)
+
+
+def tcnn_hash(i, j, k, table_size):
+    """tiny-cuda-nn's spatial hash with uint32 wrap-around, in plain Python ints."""
+    h = ((i * 1) & 0xFFFFFFFF) ^ ((j * 2654435761) & 0xFFFFFFFF) ^ ((k * 805459861) & 0xFFFFFFFF)
+    return h % table_size
+
+
+def test_level_resolutions_reach_the_finest_exactly():
+    enc = sp_sdf.HashEncoding(3, levels=16, base_res=16, finest_res=2048)
+    res = enc.res.tolist()
+    assert res[0] == 16 and res[-1] == 2048  # floor(16 * b^15) must not round to 2047
+    b = math.exp(math.log(2048 / 16) / 15)
+    assert all(abs(r - 16 * b ** l) < 1 for l, r in enumerate(res))
+
+
+def corner_rows(enc, level, cells):
+    """Table rows of the 8 corners of the given integer cells at one level,
+    obtained through the encoding's own lookup path (points at cell centres)."""
+    res = enc.res[level].item()
+    x = (cells.double() + 0.5) / res * 2 - 1
+    p = (x[:, None, :] + 1) / 2 * enc.res[None, :, None]
+    lower = p.floor().long()
+    coord = torch.stack([lower, lower + 1], -1)
+    return enc.corner_index(coord)[:, level]
+
+
+def test_dense_levels_are_collision_free_and_hashed_levels_match_uint32_hash():
+    enc = sp_sdf.HashEncoding(3, **SMALL)
+    T = enc.table_size
+    assert 0 < enc.n_dense < enc.levels  # the config has both kinds
+    sizes = []
+    for level in range(enc.levels):
+        r = enc.res[level].item()
+        cells = torch.tensor(list(itertools.product(range(r), repeat=3)))
+        rows = corner_rows(enc, level, cells)  # (cells, 8), corner c = (cx, cy, cz) bits
+        offs = torch.tensor(list(itertools.product((0, 1), repeat=3)))
+        verts = (cells[:, None, :] + offs[None]).reshape(-1, 3)
+        rows = rows.reshape(-1)
+        if level < enc.n_dense:
+            assert (r + 1) ** 3 <= T
+            # one row per vertex, and distinct vertices get distinct rows
+            table = {}
+            for v, row in zip(map(tuple, verts.tolist()), rows.tolist()):
+                assert table.setdefault(v, row) == row
+            assert len(set(table.values())) == len(table) == (r + 1) ** 3
+            lo = min(table.values())
+            assert max(table.values()) - lo == (r + 1) ** 3 - 1
+            sizes.append((lo, (r + 1) ** 3))
+        else:
+            expected = [tcnn_hash(i, j, k, T) for i, j, k in verts.tolist()]
+            offset = rows[0].item() - expected[0]
+            assert rows.tolist() == [e + offset for e in expected]
+            sizes.append((offset, T))
+    # the levels occupy consecutive, disjoint blocks of the table
+    for (a, na), (b, _) in zip(sizes, sizes[1:]):
+        assert b == a + na
+    assert sizes[-1][0] + sizes[-1][1] == enc.table.shape[0]
+
+
+def test_a_linear_table_is_reproduced_exactly():
+    """Fill every vertex with a linear function of its position: (tri)linear
+    interpolation must give that function back at any point (all levels dense)."""
+    enc = sp_sdf.HashEncoding(3, levels=3, features=2, log2_table=14, base_res=4, finest_res=16).double()
+    assert enc.n_dense == enc.levels
+    a = torch.tensor([[0.3, -1.2, 0.7], [2.0, 0.5, -0.4]], dtype=torch.float64)  # feature f = a_f . x + b_f
+    b = torch.tensor([0.1, -0.3], dtype=torch.float64)
+    with torch.no_grad():
+        start = 0
+        for level in range(enc.levels):
+            r = enc.res[level].item()
+            for i, j, k in itertools.product(range(r + 1), repeat=3):
+                pos = torch.tensor([i, j, k], dtype=torch.float64) / r * 2 - 1
+                enc.table[start + i + j * (r + 1) + k * (r + 1) ** 2] = a @ pos + b
+            start += (r + 1) ** 3
+    x = torch.rand(500, 3, dtype=torch.float64) * 2 - 1
+    x[0] = 1.0  # the far corner of the box
+    x[1] = -1.0
+    got = enc(x).view(-1, enc.levels, 2)
+    want = (x @ a.T + b)[:, None, :].expand_as(got)
+    assert torch.allclose(got, want, atol=1e-12)
+
+
+@pytest.mark.parametrize("smoothstep", [False, True])
+def test_encoding_gradcheck_and_gradgradcheck(smoothstep):
+    torch.manual_seed(0)
+    enc = sp_sdf.HashEncoding(3, smoothstep=smoothstep, **SMALL).double()
+    with torch.no_grad():
+        enc.table.normal_()
+    x = (torch.rand(6, 3, dtype=torch.float64) * 1.8 - 0.9).requires_grad_()
+    assert torch.autograd.gradcheck(enc, (x,), eps=1e-7, atol=1e-5)
+    assert torch.autograd.gradgradcheck(enc, (x,), eps=1e-7, atol=1e-5)
+    # with respect to the table as well (the eikonal loss needs d/dtable of grad_x)
+    table = enc.table
+    fn = lambda tab, pts: torch.func.functional_call(enc, {"table": tab}, (pts,))
+    assert torch.autograd.gradgradcheck(fn, (table.detach().requires_grad_(), x), eps=1e-7, atol=1e-5)
+
+
+def test_encoding_in_2d():
+    enc = sp_sdf.HashEncoding(2, levels=3, features=1, log2_table=12, base_res=4, finest_res=16).double()
+    with torch.no_grad():  # f(vertex) = 2 x - y + 0.5, dense index i + j (r + 1)
+        start = 0
+        for level in range(3):
+            r = enc.res[level].item()
+            for i, j in itertools.product(range(r + 1), repeat=2):
+                enc.table[start + i + j * (r + 1)] = 2 * (i / r * 2 - 1) - (j / r * 2 - 1) + 0.5
+            start += (r + 1) ** 2
+    x = torch.rand(100, 2, dtype=torch.float64) * 2 - 1
+    assert torch.allclose(enc(x), (2 * x[:, 0] - x[:, 1] + 0.5)[:, None].expand(-1, 3), atol=1e-12)
+
+
+def test_gradient_is_not_zero_on_grid_vertices():
+    """floor/ceil corners would give a zero gradient where x * res is an integer."""
+    enc = sp_sdf.HashEncoding(3, levels=1, features=1, log2_table=12, base_res=4, finest_res=4).double()
+    with torch.no_grad():
+        r = 4
+        for i, j, k in itertools.product(range(r + 1), repeat=3):
+            enc.table[i + j * (r + 1) + k * (r + 1) ** 2] = float(i)  # f = i, df/dx = r / 2
+    x = torch.tensor([[0.5, 0.0, -0.5]], dtype=torch.float64, requires_grad=True)  # on vertices
+    (g,) = torch.autograd.grad(enc(x).sum(), x)
+    assert torch.allclose(g, torch.tensor([[2.0, 0.0, 0.0]], dtype=torch.float64))
+
+
+def small_settings(**kw):
+    return sp_sdf.Settings(**{**SMALL, "hidden": 16, **kw})
+
+
+@pytest.mark.parametrize("activation,skip", [("softplus", 0), ("softplus", 2), ("relu", 0)])
+def test_field_gradcheck_and_gradgradcheck(activation, skip):
+    torch.manual_seed(0)
+    s = small_settings(activation=activation, layers=2, skip=skip)
+    field = sp_sdf.SDFField(s).double()
+    with torch.no_grad():
+        field.encoding.table.normal_()
+        for p in field.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    x = (torch.rand(5, 3, dtype=torch.float64) * 1.8 - 0.9).requires_grad_()
+    assert torch.autograd.gradcheck(field, (x,), eps=1e-7, atol=1e-5)
+    if activation == "softplus":  # ReLU's second derivative is zero almost everywhere: still fine,
+        assert torch.autograd.gradgradcheck(field, (x,), eps=1e-7, atol=1e-5)  # but kinks break FD
+
+
+def test_field_gradient_matches_finite_differences_through_sp_input():
+    """grad f is taken at the clean point; the noisy encoding input is a shift."""
+    torch.manual_seed(0)
+    field = sp_sdf.SDFField(small_settings()).double()
+    with torch.no_grad():
+        field.encoding.table.normal_()
+    x = torch.rand(4, 3, dtype=torch.float64) * 1.6 - 0.8
+    shift = 0.01 * torch.randn_like(x)
+    f, g = sp_sdf.field_and_gradient(field, x.clone(), x + shift)
+    eps = 1e-6
+    for k in range(3):
+        e = torch.zeros(3, dtype=torch.float64)
+        e[k] = eps
+        fd = (field(x + e, x + shift + e) - field(x - e, x + shift - e)) / (2 * eps)
+        assert torch.allclose(g[:, k], fd.detach(), atol=1e-6)
+
+
+@pytest.mark.parametrize("radius,activation", [(0.5, "softplus"), (0.3, "softplus"), (0.5, "relu")])
+def test_initial_field_is_a_sphere_sdf(radius, activation):
+    """Geometric initialisation is exact only in expectation over the random
+    hidden weights; at width 64 the zero set is a sphere to within ~0.1 on average
+    (0.3 at worst): a blob of the right size and sign, a fine start for training."""
+    torch.manual_seed(0)
+    field = sp_sdf.SDFField(sp_sdf.Settings(init_radius=radius, activation=activation))
+    rays = torch.nn.functional.normalize(torch.randn(300, 3), dim=1)
+    r = torch.linspace(0.05, 1, 96)
+    with torch.no_grad():
+        f = field((rays[:, None, :] * r[None, :, None]).reshape(-1, 3)).view(300, -1)
+    d = r[None, :] - radius  # the sphere's SDF along each ray
+    err = (f - d).abs()
+    assert err.mean() < 0.1, err.mean()
+    # each ray crosses zero once, near the radius; the slope along the ray is ~1
+    crossings = (torch.sign(f[:, 1:]) != torch.sign(f[:, :-1])).sum(1)
+    assert (crossings == 1).all()
+    zero = r[(f < 0).sum(1)]
+    assert (zero - radius).abs().max() < 0.3 and (zero - radius).abs().mean() < 0.12
+    slope = (f[:, -1] - f[:, 48]) / (r[-1] - r[48])
+    assert 0.7 < slope.mean() < 1.2

@@ -1,0 +1,119 @@
+"""Losses on analytic fields, and the SP schedules and noise, against hand-computed values."""
+import math
+
+import pytest
+import torch
+
+import sp_sdf
+
+R = 0.5
+
+
+def sphere(x, scale=1.0, shift=0.0):
+    """f = scale * (|x| - R) + shift and its exact gradient."""
+    r = x.norm(dim=1)
+    return scale * (r - R) + shift, scale * x / r[:, None]
+
+
+@pytest.fixture
+def samples():
+    torch.manual_seed(0)
+    n = torch.nn.functional.normalize(torch.randn(4000, 3), dim=1)
+    return n * R, n, torch.rand(4000, 3) * 2 - 1  # surface points, their normals, off-surface points
+
+
+def test_losses_vanish_on_the_exact_sdf(samples):
+    on, normals, off = samples
+    f_on, g_on = sphere(on)
+    f_off, g_off = sphere(off)
+    assert sp_sdf.surface_loss(f_on) < 1e-6
+    assert sp_sdf.normal_loss(g_on, normals) < 1e-6
+    assert sp_sdf.eikonal_loss(torch.cat([g_on, g_off])) < 1e-6
+    # (5) and (9) are not exactly 0 for the true SDF: points near the surface have
+    # small |f|. For uniform points in the box, the expected value is about the
+    # shell volume area * 2 / gamma over the box volume 8.
+    shell = 4 * math.pi * R ** 2 * 2 / 100 / 8
+    assert sp_sdf.offsurface_loss(f_off, 100.0) == pytest.approx(shell, rel=0.3)
+    # heat: 0.5 exp(-2 lambda |d|) (1 + 1) = exp(-2 lambda |d|), shell of width 1 / lambda
+    assert sp_sdf.heat_loss(f_off, g_off, 15.0) == pytest.approx(4 * math.pi * R ** 2 * 2 / 30 / 8, rel=0.3)
+
+
+def test_losses_grow_on_perturbed_fields(samples):
+    on, normals, off = samples
+    f_on, g_on = sphere(on, shift=0.1)  # surface moved by 0.1
+    assert sp_sdf.surface_loss(f_on) == pytest.approx(0.1, abs=1e-6)
+    _, g_flat = sphere(off, scale=0.5)  # |grad f| = 0.5 everywhere
+    assert sp_sdf.eikonal_loss(g_flat) == pytest.approx(0.5, abs=1e-6)
+    _, g_inward = sphere(on, scale=-1.0)  # normals flipped: 1 - cos = 2
+    assert sp_sdf.normal_loss(g_inward, normals) == pytest.approx(2.0, abs=1e-6)
+    f_off, g_off = sphere(off)
+    f_low, g_low = sphere(off, scale=0.05)  # a field that stays near 0 in the whole box
+    assert sp_sdf.offsurface_loss(f_low, 100.0) > 5 * sp_sdf.offsurface_loss(f_off, 100.0)
+    assert sp_sdf.heat_loss(f_low, g_low, 15.0) > 5 * sp_sdf.heat_loss(f_off, g_off, 15.0)
+
+
+def test_loss_terms_use_the_weights_and_the_split(samples):
+    on, normals, off = samples
+    x = torch.cat([on, off])
+    f, g = sphere(x, shift=0.1)
+    s = sp_sdf.Settings()  # siren weights 3e3, 1e2, 5, 1e2
+    terms = sp_sdf.loss_terms(s, f, g, normals, len(on))
+    assert set(terms) == {"surface", "normal", "eikonal", "offsurface"}
+    assert terms["surface"] == pytest.approx(3e3 * 0.1, rel=1e-5)
+    assert terms["normal"] == pytest.approx(0.0, abs=1e-3)
+    expected_off = 1e2 * torch.exp(-100 * (off.norm(dim=1) - R + 0.1).abs()).mean()
+    assert terms["offsurface"] == pytest.approx(expected_off.item(), rel=1e-5)
+    h = sp_sdf.Settings(loss="hotspot")
+    assert (h.w_surface, h.w_normal, h.w_eikonal, h.w_offsurface, h.w_heat) == (500, 0, 3, 0, 3)
+    assert set(sp_sdf.loss_terms(h, f, g, None, len(on))) == {"surface", "eikonal", "heat"}
+    assert sp_sdf.Settings(loss="hotspot", w_heat=30).w_heat == 30  # an explicit weight wins
+
+
+def settings(noise, **kw):
+    return sp_sdf.Settings(noise=noise, iters=300, alpha=0.02, sp_frac=1 / 3, **kw)
+
+
+def test_schedule_none_and_constant():
+    assert all(sp_sdf.sp_alpha(t, settings("none")) == 0 for t in range(300))
+    s = settings("constant")
+    assert [sp_sdf.sp_alpha(t, s) for t in (0, 50, 99, 100, 299)] == [0.02, 0.02, 0.02, 0.0, 0.0]
+
+
+def test_schedule_exp():
+    s = settings("exp")  # SP phase: steps 0..99, alpha * 0.01^(t/100)
+    assert sp_sdf.sp_alpha(0, s) == pytest.approx(0.02)
+    assert sp_sdf.sp_alpha(50, s) == pytest.approx(0.002)  # 0.02 * sqrt(0.01)
+    assert sp_sdf.sp_alpha(25, s) == pytest.approx(0.02 * 0.01 ** 0.25)
+    assert sp_sdf.sp_alpha(99, s) == pytest.approx(0.02 * 0.01 ** 0.99)
+    assert sp_sdf.sp_alpha(100, s) == 0.0 and sp_sdf.sp_alpha(250, s) == 0.0
+    values = [sp_sdf.sp_alpha(t, s) for t in range(100)]
+    assert all(a > b for a, b in zip(values, values[1:]))
+
+
+def test_schedule_sine_is_the_reports_formula():
+    # T = 100 steps, 5 oscillations, alpha_init 0.02, alpha_final 0.001
+    s = settings("sine", sine_cycles=5, alpha_final=0.001)
+    assert sp_sdf.sp_alpha(0, s) == pytest.approx(0.02)
+    assert sp_sdf.sp_alpha(10, s) == pytest.approx(0.001)  # cos(pi) = -1: a trough
+    assert sp_sdf.sp_alpha(20, s) == pytest.approx(0.001 + 0.019 * 0.8)  # a crest at t/T = 0.2
+    assert sp_sdf.sp_alpha(5, s) == pytest.approx(0.001 + 0.019 * 0.95 * 0.5)  # cos(pi/2) = 0
+    assert sp_sdf.sp_alpha(100, s) == 0.0
+
+
+def test_reflection_keeps_noisy_points_in_the_box():
+    def mirror(v):  # bounce off the walls one at a time
+        while abs(v) > 1:
+            v = 2 - v if v > 1 else -2 - v
+        return v
+    x = torch.tensor([0.3, 1.2, -1.3, 3.5, -2.5, 1.0, -1.0, 5.0, -7.3, 11.1])
+    want = torch.tensor([mirror(v) for v in x.tolist()])
+    assert torch.allclose(want[:5], torch.tensor([0.3, 0.8, -0.7, -0.5, 0.5]), atol=1e-6)
+    assert torch.allclose(sp_sdf.reflect_into_box(x), want, atol=1e-5)
+    torch.manual_seed(0)
+    pts = torch.rand(20000, 3) * 2 - 1
+    noisy = sp_sdf.noisy_query(pts, 0.5)  # std 0.95: many points leave the box
+    assert noisy.min() >= -1 and noisy.max() <= 1
+    # the noise has the requested standard deviation where no reflection happened
+    inner = (pts.abs() < 0.2).all(1)
+    small = sp_sdf.noisy_query(pts[inner], 0.02) - pts[inner]
+    assert small.std().item() == pytest.approx(0.02 * 1.9, rel=0.05)
