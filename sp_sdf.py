@@ -25,6 +25,10 @@ References
 [4] Z. Wang, C. Wang, T. Yoshino, S. Tao, Z. Fu, T.-M. Li. HotSpot: signed
     distance function optimization with an asymptotically sufficient condition.
     CVPR 2025.
+[5] A. Jacobson, L. Kavan, O. Sorkine-Hornung. Robust inside-outside segmentation
+    using generalized winding numbers. ACM TOG 32(4), 2013.
+[6] G. Barill, N. Dickson, R. Schmidt, D. Levin, A. Jacobson. Fast winding numbers
+    for soups and clouds. ACM TOG 37(4), 2018.
 """
 import argparse
 import csv
@@ -63,9 +67,13 @@ class Settings:
     iters: int = knob(500, "training steps (the report: 500)", ge=1)
     batch: int = knob(10_000, "surface points per step; as many off-surface points are drawn "
                               "uniformly in [-1,1]^3 (the report: 250,000 on a GPU)", ge=1)
+    # Learning rates, chosen on the creature (500 steps, 10k + 10k points, SP exp; Chamfer
+    # at 128^3): table/MLP 1e-2/1e-3 gave 0.0103 with a blob on the back, 3e-3/1e-3 0.0070,
+    # 1e-3/1e-3 0.0069 but 5 pieces, 3e-3/3e-3 0.0074 with a rough tail. (The official
+    # code's 1e-4 suits its 8000 steps of 250k points, not 500 steps of 10k.)
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
-    lr_table: float = knob(1e-2, "Adam learning rate of the hash table: its entries each see few "
-                                 "points per step, so they need larger steps than the MLP", gt=0)
+    lr_table: float = knob(3e-3, "Adam learning rate of the hash table: each entry sees few "
+                                 "points per step, so it takes larger steps than the MLP", gt=0)
     seed: int = knob(0, "random seed: the same seed repeats a run on the same machine")
     device: str = knob("auto", "where to train: auto picks cuda, then mps, then cpu",
                        choices=("auto", "cpu", "cuda", "mps"))
@@ -112,6 +120,7 @@ class Settings:
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2)
 
     def __post_init__(self):
+        check_knob(self.__dataclass_fields__["loss"], self.loss)  # it chooses the weights
         for name, value in LOSS_PRESETS[self.loss].items():  # fill the weights the user left open
             if getattr(self, name) is None:
                 setattr(self, name, value)
@@ -557,6 +566,19 @@ def evaluate_grid(field, resolution, chunk=2 ** 16):
     return values.reshape(resolution, resolution, resolution)
 
 
+@torch.no_grad()
+def sdf_slice(field, cloud: PointCloud, n=256):
+    """f on an n x n grid of the plane through the origin across the shape's thinnest
+    extent (the side view of an animal, say), and the two axes it spans."""
+    device = next(field.parameters()).device
+    normal = int(np.argmin(np.ptp(cloud.points, axis=0)))
+    u, v = [k for k in range(3) if k != normal]
+    axis = torch.linspace(-1, 1, n, device=device)
+    x = torch.zeros(n, n, 3, device=device)
+    x[..., u], x[..., v] = torch.meshgrid(axis, axis, indexing="ij")
+    return field(x.view(-1, 3)).view(n, n).cpu().numpy(), "xyz"[u], "xyz"[v]
+
+
 def extract_mesh(values, cloud: PointCloud):
     """Marching cubes at f = 0, mapped back to the input's original coordinates."""
     import trimesh
@@ -568,6 +590,395 @@ def extract_mesh(values, cloud: PointCloud):
     verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(h, h, h))
     verts = (verts - 1) / cloud.scale + cloud.center
     return trimesh.Trimesh(verts, faces, process=False)
+
+
+# ----------------------------------------------------------------------------
+# Metrics: the predicted mesh against the ground truth, both scaled so that the
+# ground truth's bounding-box diagonal is 1.
+
+
+def mesh_metrics(pred, gt, samples=100_000, seed=0):
+    """How close pred is to gt (trimesh meshes in the same coordinates), with
+    distances in units of gt's bounding-box diagonal: `chamfer`, the mean of the two
+    mean distances from samples of one surface to the nearest sample of the other,
+    `hausdorff`, the largest such distance, `iou`, the volume IoU of their insides,
+    `components`, the number of pieces of pred, and `samples`, the sample count."""
+    center, scale = gt.bounds.mean(0), 1 / np.linalg.norm(gt.extents)
+    pred, gt = scaled(pred, center, scale), scaled(gt, center, scale)
+    to_gt, to_pred = surface_distances(pred, gt, samples, seed)
+    return dict(chamfer=float((to_gt.mean() + to_pred.mean()) / 2),
+                hausdorff=float(max(to_gt.max(), to_pred.max())),
+                iou=volume_iou(pred, gt, samples, seed),
+                components=components(pred), samples=samples)
+
+
+def scaled(mesh, center, scale):
+    import trimesh
+    return trimesh.Trimesh((mesh.vertices - center) * scale, mesh.faces, process=False)
+
+
+def surface_distances(a, b, samples, seed):
+    """Distances from `samples` random points on a to the nearest of as many on b,
+    and from b's points to a's. Even for a == b they are not 0: the two draws differ
+    (other seeds), and sampling alone gives a mean of about 0.5 sqrt(area / samples)."""
+    import trimesh
+    from scipy.spatial import cKDTree
+    pa, _ = trimesh.sample.sample_surface(a, samples, seed=seed)
+    pb, _ = trimesh.sample.sample_surface(b, samples, seed=seed + 1)
+    return cKDTree(pb).query(pa, workers=-1)[0], cKDTree(pa).query(pb, workers=-1)[0]
+
+
+def volume_iou(a, b, samples, seed):
+    """|inside a and b| / |inside a or b| on uniform random points of b's (the ground
+    truth's) bounding box, the project's convention. Pieces of a outside that box
+    do not count here; Hausdorff and the component count show them."""
+    points = np.random.default_rng(seed).uniform(*b.bounds, (samples, 3))
+    in_a, in_b = winding_number(a, points) > 0.5, winding_number(b, points) > 0.5
+    return float((in_a & in_b).sum() / (in_a | in_b).sum())
+
+
+def winding_number(mesh, points, beta=2.0, chunk=20_000):
+    """The generalised winding number [5] of the mesh at each point: the sum of the
+    signed solid angles of its triangles over 4 pi. It is 1 inside and 0 outside a
+    closed mesh, and it degrades gracefully where the mesh has holes (the scanned
+    bunny's bottom): near a hole it goes smoothly from 1 to 0, so w > 0.5 still gives
+    the inside. Ray casting and trimesh's `contains` need a watertight mesh.
+
+    The exact sum costs (points x faces): most of an hour for 100k points and 70k
+    faces in numpy. So, as in [6], faces are grouped in an octree, and a group whose distance
+    to the point is more than beta times its radius counts as one small flat patch:
+    solid angle = area vector . d / |d|^3 (the first term of [6]'s expansion). Groups
+    that are nearer are opened, down to single triangles, which count exactly. With
+    beta = 2 the error is below 0.06 (measured on the creature), so far from a hole,
+    where w is 0 or 1, no point is misclassified."""
+    tri = mesh.triangles
+    levels = face_tree(mesh)
+    w = np.zeros(len(points))
+    for start in range(0, len(points), chunk):  # bounded memory
+        q = points[start:start + chunk]
+        w_chunk = np.zeros(len(q))
+        # the (point, group) pairs to look at, starting with the root group
+        p, g = np.arange(len(q)), np.zeros(len(q), dtype=np.int64)
+        for level in levels:
+            d = level["center"][g] - q[p]
+            dist = np.sqrt(dot(d, d))
+            far = dist > beta * level["radius"][g]
+            patch = dot(level["area"][g[far]], d[far]) / dist[far] ** 3
+            w_chunk += np.bincount(p[far], patch, len(q))
+            p, g = open_groups(p[~far], g[~far], level)
+        # the pairs left are (point, face) pairs near each other: solid angles exactly
+        a, b, c = (tri[g, k] - q[p] for k in range(3))
+        w_chunk += np.bincount(p, solid_angle(a, b, c), len(q))
+        w[start:start + chunk] = w_chunk
+    return w / (4 * np.pi)
+
+
+def dot(x, y):
+    """Row-wise dot products (einsum: 3x faster than (x * y).sum(-1))."""
+    return np.einsum("...i,...i->...", x, y)
+
+
+def solid_angle(a, b, c):
+    """Signed solid angle of triangles seen from the origin, given their corners
+    a, b, c (..., 3) relative to it: positive where the origin is behind them (on the
+    side opposite the normal (b - a) x (c - a), as the inside of an outward-facing
+    mesh is). Van Oosterom and Strackee's formula, stable for far and near triangles."""
+    la, lb, lc = (np.sqrt(dot(x, x)) for x in (a, b, c))
+    det = dot(a, np.cross(b, c))
+    return 2 * np.arctan2(det, la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb)
+
+
+def face_tree(mesh, leaf_faces=16):
+    """An octree over the faces, stored level by level. Level k cuts the bounding cube
+    into 2^k cells per axis and puts each face in the cell of its centroid; a group is
+    an occupied cell. Each group has its faces' summed area vector, their mean
+    centroid, a radius holding its triangles, and the range of its children (groups
+    of the next level, or faces at the last level) in `items`. Levels are added
+    until groups hold leaf_faces faces on average."""
+    tri = mesh.triangles
+    centroid = tri.mean(1)
+    area = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) / 2
+    reach = np.linalg.norm(tri - centroid[:, None], axis=2).max(1)  # centroid to farthest corner
+    lo, size = mesh.bounds[0], mesh.extents.max()
+    levels, depth = [], 0
+    while True:
+        n = 2 ** depth
+        cell = np.minimum(((centroid - lo) / size * n).astype(np.int64), n - 1)
+        _, group = np.unique((cell[:, 0] * n + cell[:, 1]) * n + cell[:, 2], return_inverse=True)
+        k = group.max() + 1
+        center = group_sum(group, centroid, k) / np.bincount(group)[:, None]
+        radius = np.zeros(k)
+        np.maximum.at(radius, group, np.linalg.norm(centroid - center[group], axis=1) + reach)
+        levels.append(dict(center=center, radius=radius, area=group_sum(group, area, k),
+                           group=group))
+        if len(tri) <= leaf_faces * k or depth == 20:  # 20: faces at one point never part
+            break
+        depth += 1
+    for level, below in zip(levels, levels[1:]):
+        parent = np.zeros(len(below["radius"]), dtype=np.int64)
+        parent[below["group"]] = level["group"]  # the group each child group lies in
+        set_children(level, parent)
+    set_children(levels[-1], levels[-1]["group"])  # the leaves' children are faces
+    return levels
+
+
+def group_sum(group, values, k):
+    return np.stack([np.bincount(group, values[:, i], k) for i in range(values.shape[1])], 1)
+
+
+def set_children(level, parent):
+    """Children of each group, as ranges of `items`: a compressed sparse row table."""
+    level["items"] = np.argsort(parent, kind="stable")
+    level["count"] = np.bincount(parent, minlength=len(level["radius"]))
+    level["start"] = np.cumsum(level["count"]) - level["count"]
+
+
+def open_groups(p, g, level):
+    """Replace each (point, group) pair by the (point, child) pairs of its children."""
+    count = level["count"][g]
+    first = np.repeat(level["start"][g] - np.cumsum(count) + count, count)
+    return np.repeat(p, count), level["items"][first + np.arange(count.sum())]
+
+
+def components(mesh):
+    """Number of connected pieces; faces that share a vertex are connected. Floating
+    blobs in the learned field show up here. A scipy graph search on the vertex graph
+    (0.3 s for 1.3M faces, where trimesh's split takes 6.5 s). It assumes that
+    neighbouring faces share vertices, as in marching-cubes meshes and PLY files."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    f, n = mesh.faces, len(mesh.vertices)
+    edges = coo_matrix((np.ones(2 * len(f)), (f[:, :2].ravel(), f[:, 1:].ravel())), shape=(n, n))
+    _, label = connected_components(edges, directed=False)
+    return len(np.unique(label[f[:, 0]]))  # pieces with faces, not lone vertices
+
+
+# ----------------------------------------------------------------------------
+# Pictures: loss curves, slices of the field, shaded previews of meshes. Each
+# function saves one PNG to the path it is given.
+
+
+def pyplot():
+    import matplotlib
+    matplotlib.use("Agg")  # headless: no display needed
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def plot_losses(rows, path):
+    """Every weighted loss term and their total on a log axis against the step, and
+    the SP noise alpha on a second axis, like the report's Fig. 3. `rows` are the
+    rows of losses.csv, as dicts (numbers, or strings as csv reads them)."""
+    plt = pyplot()
+    column = lambda key: np.array([float(r[key]) for r in rows])
+    terms = [k for k in LOSS_TERMS if k in rows[0]]
+    step = column("step")
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
+    for term in terms:
+        ax.plot(step, column(term), lw=0.8, label=term)
+    ax.plot(step, column("total"), color="black", lw=1.4, label="total")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("weighted loss")
+    ax.grid(True, which="major", alpha=0.3)
+    alpha_ax = ax.twinx()
+    alpha_ax.plot(step, column("alpha"), color="tab:gray", ls="--", lw=1.2, label="SP alpha")
+    alpha_ax.set_ylabel("SP alpha (fraction of the diagonal)")
+    alpha_ax.set_ylim(bottom=0)
+    lines = ax.get_legend_handles_labels()
+    alpha_lines = alpha_ax.get_legend_handles_labels()
+    ax.legend(lines[0] + alpha_lines[0], lines[1] + alpha_lines[1], fontsize=8, loc="upper right")
+    ax.set_title("training losses")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
+    """The field on a plane: values[i, j] is f at (u_i, v_j) of a square grid on
+    [-1, 1]^2 in normalised coordinates, i along the horizontal axis, j up (as a 2D
+    slice of evaluate_grid's [x, y, z] array). Blue inside, red outside, white at 0;
+    the zero set in black and iso-lines every 0.05 in grey (dashed inside). For a
+    true distance the grey lines are evenly spaced; a black line away from the
+    surface is a spurious zero set."""
+    plt = pyplot()
+    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.ticker import MaxNLocator
+    u = np.linspace(-1, 1, values.shape[0])
+    v = np.linspace(-1, 1, values.shape[1])
+    # white at f = 0, and each sign gets the whole of its half of the colour map:
+    # the inside is usually much thinner than the outside
+    norm = TwoSlopeNorm(0, min(values.min(), -1e-6), max(values.max(), 1e-6))
+    fig, ax = plt.subplots(figsize=(5.2, 4.4), dpi=100)
+    # 64 colours look smooth and keep the PNG small
+    image = ax.imshow(values.T, origin="lower", extent=(-1, 1, -1, 1), norm=norm,
+                      cmap=plt.get_cmap("RdBu_r", 64))
+    steps = np.arange(np.ceil(values.min() / 0.05), np.floor(values.max() / 0.05) + 1)
+    ax.contour(u, v, values.T, levels=0.05 * steps[steps != 0], colors="0.35", linewidths=0.4)
+    if values.min() < 0 < values.max():
+        ax.contour(u, v, values.T, levels=[0], colors="black", linewidths=1.6)
+    # the colour bar's halves have different scales: ticks for each
+    ticks = np.union1d(MaxNLocator(3).tick_values(norm.vmin, 0),
+                       MaxNLocator(5).tick_values(0, norm.vmax))
+    fig.colorbar(image, ax=ax, label="f (iso-lines every 0.05)",
+                 ticks=ticks[(ticks >= norm.vmin) & (ticks <= norm.vmax)])
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+PREVIEW_VIEWS = ((25, -60), (-15, 15), (-70, -100))  # (elevation, azimuth), as shapes/previews
+PREVIEW_LIGHT = np.array([-0.4, 0.5, 1.0]) / np.linalg.norm([-0.4, 0.5, 1.0])  # upper left
+PREVIEW_COLOR = np.array([0.85, 0.65, 0.45])
+
+
+def render_preview(mesh, path, title=""):
+    """The mesh, shaded, from three viewpoints side by side."""
+    plt = pyplot()
+    images = render_views(mesh, PREVIEW_VIEWS)
+    fig, axes = plt.subplots(1, len(images), figsize=(3.2 * len(images), 3.5), dpi=100)
+    for ax, image in zip(axes, images):
+        ax.imshow(image)
+        ax.set_axis_off()
+    fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92, wspace=0)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def render_views(mesh, views, size=320, supersample=2):
+    """RGB images (size, size, 3) of the mesh seen from each (elevation, azimuth),
+    orthographic, z up, all at one scale that fits the shape to the image.
+
+    A small z-buffer rasteriser in numpy: matplotlib's 3D plots sort and draw every
+    polygon (27 s and 2.8 GB for three views of 1.3M faces, against 3 s here), and a
+    real renderer would be one more dependency. Faces are Lambert-shaded with one
+    light and both sides lit, so the inside shows through holes; rendering at twice
+    the size and averaging 2 x 2 pixels smooths the outline."""
+    import trimesh
+    n = size * supersample
+    cameras = [camera(*view) for view in views]
+    screens = [mesh.vertices @ r.T for r in cameras]  # right, up, towards the viewer
+    pixel = max(np.ptp(s[:, :2], axis=0).max() for s in screens) / (0.92 * n)
+    # the rasteriser wants triangles at most 3 pixels wide: split the bigger ones
+    a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
+    longest = np.max([np.linalg.norm(x - y, axis=1) for x, y in ((a, b), (b, c), (c, a))], 0)
+    big = longest > 3 * pixel
+    vertices, split, parent = trimesh.remesh.subdivide_to_size(
+        mesh.vertices, mesh.faces[big], 3 * pixel, max_iter=16, return_index=True)
+    faces = np.concatenate([mesh.faces[~big], split])
+    source = np.concatenate([np.flatnonzero(~big), np.flatnonzero(big)[parent]])
+    normals = mesh.face_normals[source]
+    images = []
+    for r, s in zip(cameras, screens):
+        s = np.concatenate([s, vertices[len(s):] @ r.T])  # and the vertices added by splitting
+        middle = (s[:, :2].min(0) + s[:, :2].max(0)) / 2
+        # (column, row, depth) with the picture centred; rows go down
+        corners = np.stack([(s[:, 0] - middle[0]) / pixel + n / 2,
+                            (middle[1] - s[:, 1]) / pixel + n / 2, s[:, 2]], 1)[faces]
+        normal = normals @ r.T
+        normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]  # a face seen from behind
+        shade = 0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1)
+        value = rasterise(corners, shade, n)
+        rgb = np.where(np.isnan(value)[..., None], 1.0,  # a white background
+                       np.nan_to_num(value)[..., None] * PREVIEW_COLOR)
+        images.append(rgb.reshape(size, supersample, size, supersample, 3).mean((1, 3)))
+    return images
+
+
+def camera(elevation, azimuth):
+    """Rows: the screen's right and up directions and the direction to the viewer,
+    for a camera placed like matplotlib's view_init (degrees, z up)."""
+    e, a = np.radians(elevation), np.radians(azimuth)
+    to_viewer = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    right = np.array([-np.sin(a), np.cos(a), 0.0])
+    return np.array([right, np.cross(to_viewer, right), to_viewer])
+
+
+def rasterise(corners, value, n):
+    """Z-buffer: an (n, n) image of the value of the nearest triangle covering each
+    pixel centre, nan where none does. corners (F, 3, 3) are the (column, row, depth)
+    of each triangle's corners, depth growing towards the viewer; pixel centres are
+    at whole numbers."""
+    pixel, depth, value = (np.concatenate(x) for x in zip(*fragments(corners, value, n)))
+    nearest = np.full(n * n, -np.inf)
+    np.maximum.at(nearest, pixel, depth)
+    image = np.full(n * n, np.nan)
+    front = depth >= nearest[pixel]
+    image[pixel[front]] = value[front]
+    return image.reshape(n, n)
+
+
+def fragments(corners, value, n, chunk=100_000):
+    """(pixel index, depth, value) of each pixel centre inside each triangle, a chunk
+    of triangles at a time. Triangles are small (at most 3 pixels wide), so each is
+    tested against the few pixel centres of its bounding box only, in one array op."""
+    for s in range(0, len(corners), chunk):
+        c, value_c = corners[s:s + chunk], value[s:s + chunk]
+        xy = c[:, 0, :2], c[:, 1, :2], c[:, 2, :2]
+        lo = np.ceil(np.minimum(np.minimum(*xy[:2]), xy[2]))
+        hi = np.floor(np.maximum(np.maximum(*xy[:2]), xy[2]))
+        a, b = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
+        det = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        # edge-on triangles, and those between pixel centres, cover none
+        keep = (det != 0) & (hi >= lo).all(1)
+        c, value_c, lo, hi, a, b, det = (x[keep] for x in (c, value_c, lo, hi, a, b, det))
+        span = int((hi - lo).max(initial=0)) + 1  # pixel centres per side of the biggest box
+        block = np.stack(np.meshgrid(np.arange(span), np.arange(span)), -1).reshape(-1, 2)
+        centre = lo[:, None] + block  # (f, span^2, 2) candidate pixel centres
+        d = centre - c[:, None, 0, :2]
+        # barycentric coordinates: centre = corner 0 + u a + v b
+        u = (d[..., 0] * b[:, None, 1] - d[..., 1] * b[:, None, 0]) / det[:, None]
+        v = (a[:, None, 0] * d[..., 1] - a[:, None, 1] * d[..., 0]) / det[:, None]
+        f, k = np.nonzero((u >= 0) & (v >= 0) & (u + v <= 1))
+        yield (centre[f, k, 1].astype(np.int64) * n + centre[f, k, 0].astype(np.int64),
+               c[f, 0, 2] + u[f, k] * a[f, 2] + v[f, k] * b[f, 2], value_c[f])
+
+
+def plot_compare(previews_or_meshes, logs, path):
+    """Side-by-side runs: one preview per variant (a mesh, or an image from
+    render_views) and, below, their total losses on one log axis."""
+    plt = pyplot()
+    names = list(previews_or_meshes)
+    fig = plt.figure(figsize=(max(2.6 * len(names), 6), 5.6), dpi=100)
+    grid = fig.add_gridspec(2, len(names), height_ratios=(1, 0.9))
+    for i, name in enumerate(names):
+        shown = previews_or_meshes[name]
+        if not isinstance(shown, np.ndarray):
+            shown = render_views(shown, PREVIEW_VIEWS[:1], size=256)[0]  # the panel's size
+        ax = fig.add_subplot(grid[0, i])
+        ax.imshow(shown)
+        ax.set_title(name, color=f"C{i}", fontsize=10)  # the colour of its loss curve
+        ax.set_axis_off()
+    ax = fig.add_subplot(grid[1, :])
+    for i, name in enumerate(names):
+        rows = logs[name]
+        ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows],
+                color=f"C{i}", lw=1, label=name)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("total loss")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def compare_table(results):
+    """A Markdown table of the variants' metrics, like the report's Table 1."""
+    lines = ["| method | Chamfer | Hausdorff | IoU | components | train s |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for name, r in results.items():
+        if "chamfer" in r:
+            lines.append(f"| {name} | {r['chamfer']:.4g} | {r['hausdorff']:.4g} | {r['iou']:.4f} "
+                         f"| {r['components']} | {r['train_seconds']:.1f} |")
+        else:  # no ground truth to measure against
+            lines.append(f"| {name} | - | - | - | - | {r['train_seconds']:.1f} |")
+    return "\n".join(lines) + "\n"
 
 
 # ----------------------------------------------------------------------------
@@ -606,12 +1017,13 @@ def write_json(path, obj):
     write_atomic(path, lambda tmp: Path(tmp).write_text(json.dumps(obj, indent=2) + "\n"))
 
 
-def prepare_out_dir(out, inputs):
-    """Create the output folder; refuse one we cannot write or one holding an input."""
+def prepare_out_dir(out, names, inputs):
+    """Create the output folder; refuse one we cannot write, or whose outputs (`names`)
+    would overwrite an input."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
-    outputs = {(out / name).resolve() for name in OUTPUT_FILES}
+    outputs = {(out / name).resolve() for name in names}
     for path in inputs:
         if path and Path(path).resolve() in outputs:
             raise UserError(f"--out {out}: would overwrite the input {path}")
@@ -623,7 +1035,8 @@ def prepare_out_dir(out, inputs):
     return out
 
 
-OUTPUT_FILES = ("mesh.ply", "losses.csv", "settings.json", "model.pt")
+OUTPUT_FILES = ("mesh.ply", "losses.csv", "settings.json", "model.pt", "losses.png", "slice.png",
+                "preview.png", "metrics.json")
 
 
 # ----------------------------------------------------------------------------
@@ -641,6 +1054,13 @@ def make_parser():
                    help=".xyz point cloud (x y z [nx ny nz]) or mesh (.obj .ply .off .stl) "
                         "(default: shapes/creature.xyz)")
     p.add_argument("--out", help="output folder (default: out/<input name>/)")
+    p.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input "
+                                "(a mesh input is its own ground truth)")
+    p.add_argument("--compare", type=comma_list, metavar="NOISE,NOISE",
+                   help="run each SP schedule (e.g. none,exp,sine) with the same seed and data, "
+                        "then write compare.md and compare.png")
+    p.add_argument("--compare-loss", type=comma_list, metavar="LOSS,LOSS",
+                   help="the same for losses (e.g. siren,hotspot)")
     p.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
                    help="cpu: the defaults below; paper: the official code's GPU size, "
                         + json.dumps(PAPER_PRESET) + " (default: cpu)")
@@ -659,55 +1079,107 @@ def make_parser():
 
 
 def parse_args(argv):
-    """The Settings, input and output folder of a command line."""
+    """The variants to run (a name and Settings each: one, or several for --compare),
+    the input, the output folder and the ground-truth mesh of a command line."""
     args = vars(make_parser().parse_args(argv))
-    inp, out, preset = args.pop("input"), args.pop("out"), args.pop("preset")
-    try:
-        s = Settings(**{**(PAPER_PRESET if preset == "paper" else {}), **args})
-    except ValueError as e:
-        raise UserError(str(e))
-    return s, inp, out or str(Path("out") / Path(inp).stem)
+    inp, out, gt, preset = args.pop("input"), args.pop("out"), args.pop("gt"), args.pop("preset")
+    noises, losses = args.pop("compare"), args.pop("compare_loss")
+    base = {**(PAPER_PRESET if preset == "paper" else {}), **args}
+    variants = {}
+    for noise in noises or [None]:
+        for loss in losses or [None]:
+            name = "+".join(v for v in (noise, loss) if v) or "run"
+            change = {k: v for k, v in (("noise", noise), ("loss", loss)) if v}
+            try:
+                variants[name] = Settings(**{**base, **change})
+            except ValueError as e:
+                raise UserError(f"--compare: {e}" if change else str(e))
+    return variants, inp, out or str(Path("out") / Path(inp).stem), gt
 
 
-def run(cloud: PointCloud, s: Settings, out, input_path, progress=True):
-    """Train, mesh and write every output into the folder `out`."""
-    say = print if progress else (lambda *a, **k: None)
+def comma_list(text):
+    return [v.strip() for v in text.split(",") if v.strip()]
+
+
+def run(cloud: PointCloud, s: Settings, out, input_path, quiet=False):
+    """Train, mesh, measure and draw; write every output into the folder `out`."""
+    say = (lambda *a: None) if quiet else print
     t0 = time.perf_counter()
-    field, log = train(cloud, s, progress)
-    t_train = time.perf_counter() - t0
-    say(f"trained {s.iters} steps in {t_train:.1f} s ({1000 * t_train / s.iters:.0f} ms/step), "
+    field, log = train(cloud, s, progress=not quiet)
+    seconds = time.perf_counter() - t0
+    say(f"trained {s.iters} steps in {seconds:.1f} s ({1000 * seconds / s.iters:.0f} ms/step), "
         f"final loss {log[-1]['total']:.4g}")
     t0 = time.perf_counter()
     mesh = extract_mesh(evaluate_grid(field, s.resolution), cloud)
     say(f"meshed at {s.resolution}^3 in {time.perf_counter() - t0:.1f} s: "
         f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
     out = Path(out)
+    out.mkdir(exist_ok=True)
     write_atomic(out / "mesh.ply", lambda tmp: mesh.export(tmp))
     write_csv(out / "losses.csv", log)
     write_json(out / "settings.json", dict(input=str(input_path), **dataclasses.asdict(s)))
     write_atomic(out / "model.pt", lambda tmp: torch.save(field.state_dict(), tmp))
-    say(f"wrote {', '.join(OUTPUT_FILES)} to {out}/")
-    return field, mesh, log
+    write_atomic(out / "losses.png", lambda tmp: plot_losses(log, tmp))
+    values, u, v = sdf_slice(field, cloud)
+    normal = ({"x", "y", "z"} - {u, v}).pop()
+    write_atomic(out / "slice.png", lambda tmp: plot_slice(
+        values, tmp, title=f"{Path(input_path).name}: f on the plane {normal} = 0", labels=(u, v)))
+    write_atomic(out / "preview.png", lambda tmp: render_preview(mesh, tmp, title=Path(input_path).name))
+    metrics = None
+    if cloud.gt_mesh is not None:
+        t0 = time.perf_counter()
+        metrics = dict(mesh_metrics(mesh, cloud.gt_mesh), train_seconds=round(seconds, 1))
+        write_json(out / "metrics.json", metrics)
+        say(f"metrics ({metrics['samples']} samples, {time.perf_counter() - t0:.0f} s): "
+            + ", ".join(f"{k} {metrics[k]:.4g}" for k in ("chamfer", "hausdorff", "iou", "components")))
+    say(f"wrote {out}/")
+    return dict(field=field, mesh=mesh, log=log, metrics=metrics, train_seconds=seconds)
+
+
+def compare(cloud: PointCloud, variants, out, input_path):
+    """Run each variant into out/<name>/, then tabulate and draw them side by side."""
+    results = {}
+    for name, s in variants.items():
+        print(f"--- {name}")
+        results[name] = run(cloud, s, Path(out) / name, input_path)
+    table = compare_table({name: r["metrics"] or dict(train_seconds=r["train_seconds"])
+                           for name, r in results.items()})
+    write_atomic(Path(out) / "compare.md", lambda tmp: Path(tmp).write_text(table))
+    write_atomic(Path(out) / "compare.png", lambda tmp: plot_compare(
+        {n: r["mesh"] for n, r in results.items()}, {n: r["log"] for n, r in results.items()}, tmp))
+    print(table)
+    return results
 
 
 def main(argv=None):
     try:
-        s, inp, out = parse_args(sys.argv[1:] if argv is None else argv)
+        variants, inp, out, gt = parse_args(sys.argv[1:] if argv is None else argv)
+        s = next(iter(variants.values()))  # the variants differ in noise or loss, not in data
         pick_device(s.device)
         t0 = time.perf_counter()
         cloud = load_input(inp, s)
-        if s.w_normal > 0 and cloud.normals is None:
-            raise UserError(f"{inp}: has no normals (3 columns), but the normal loss needs them "
-                            f"(--w-normal {s.w_normal:g}): use --loss hotspot, or --w-normal 0")
+        for v in variants.values():
+            if v.w_normal > 0 and cloud.normals is None:
+                raise UserError(f"{inp}: has no normals (3 columns), but the normal loss needs "
+                                f"them (--w-normal {v.w_normal:g}): use --loss hotspot, or --w-normal 0")
         print(f"read {len(cloud.points)} points{' with normals' if cloud.normals is not None else ''}"
               f" from {inp} in {time.perf_counter() - t0:.1f} s")
-        out = prepare_out_dir(out, [inp])
-        run(cloud, s, out, inp)
+        if gt:
+            if not Path(gt).is_file():
+                raise UserError(f"--gt {gt}: no such file")
+            cloud.gt_mesh = read_mesh(Path(gt))
+        single = list(variants) == ["run"]
+        names = OUTPUT_FILES if single else [f"{v}/{f}" for v in variants for f in OUTPUT_FILES]
+        out = prepare_out_dir(out, names, [inp, gt])
+        if single:
+            run(cloud, s, out, inp)
+        else:
+            compare(cloud, variants, out, inp)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
-        print("error: interrupted; nothing was written", file=sys.stderr)
+        print("error: interrupted; the outputs written so far are complete", file=sys.stderr)
         sys.exit(130)
 
 

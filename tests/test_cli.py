@@ -42,6 +42,8 @@ BAD_OPTIONS = {
     "finest below base": (["--finest-res", "8"], ["--finest-res"]),
     "negative weight": (["--w-normal", "-1"], ["--w-normal"]),
     "unknown preset": (["--preset", "huge"], ["--preset"]),
+    "unknown compare": (["--compare", "none,gauss"], ["--compare", "gauss"]),
+    "unknown compare loss": (["--compare-loss", "siren,l1"], ["--compare", "l1"]),
 }
 
 
@@ -122,6 +124,17 @@ def test_every_settings_knob_is_an_option():
     options = {a.dest for a in p._actions}
     import dataclasses
     assert {f.name for f in dataclasses.fields(sp_sdf.Settings)} <= options
-    s, inp, out = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--iters", "7", "--no-smoothstep"])
+    variants, inp, out, gt = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--iters", "7",
+                                                "--no-smoothstep"])
+    s = variants["run"]
     assert (s.hidden, s.layers, s.skip, s.batch, s.iters, s.lr) == (256, 6, 4, 250_000, 7, 1e-4)
-    assert out.endswith("x") and inp == "x.xyz"
+    assert out.endswith("x") and inp == "x.xyz" and gt is None
+
+
+def test_compare_variants_share_everything_but_the_compared_knob():
+    variants = sp_sdf.parse_args(["x.xyz", "--compare", "none,exp,sine", "--alpha", "0.03"])[0]
+    assert list(variants) == ["none", "exp", "sine"]
+    assert [v.noise for v in variants.values()] == ["none", "exp", "sine"]
+    assert all(v.alpha == 0.03 and v.loss == "siren" for v in variants.values())
+    losses = sp_sdf.parse_args(["x.xyz", "--compare-loss", "siren,hotspot"])[0]
+    assert losses["hotspot"].w_heat == 3 and losses["siren"].w_heat == 0  # weights follow the loss

@@ -1,4 +1,7 @@
 """Reading inputs, marching cubes and a short end-to-end fit."""
+import json
+
+import matplotlib.image
 import numpy as np
 import pytest
 import torch
@@ -86,8 +89,9 @@ FAST = ["--iters", "100", "--batch", "1500", "--levels", "6", "--log2-table", "1
 
 
 def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
-    out = tmp_path / "out"
-    sp_sdf.main([str(sphere_xyz), "--out", str(out), *FAST])
+    out, gt = tmp_path / "out", tmp_path / "gt.ply"
+    trimesh.creation.icosphere(5, 0.7).apply_translation([0.3, -0.2, 0.1]).export(gt)
+    sp_sdf.main([str(sphere_xyz), "--out", str(out), "--gt", str(gt), *FAST])
     mesh = trimesh.load(out / "mesh.ply")
     # the sphere of the fixture: centre (0.3, -0.2, 0.1), radius 0.7, diagonal 2 * 0.7 * sqrt(3)
     dist = np.abs(np.linalg.norm(mesh.vertices - [0.3, -0.2, 0.1], axis=1) - 0.7)
@@ -104,7 +108,7 @@ def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
     seconds = [float(r.split(",")[1]) for r in rows[1:]]
     assert all(a < b for a, b in zip(seconds, seconds[1:]))
     state = torch.load(out / "model.pt", weights_only=True)
-    s = sp_sdf.parse_args([str(sphere_xyz), *FAST])[0]
+    s = sp_sdf.parse_args([str(sphere_xyz), *FAST])[0]["run"]
     field = sp_sdf.SDFField(s)
     field.load_state_dict(state)
     normalised = (torch.tensor(mesh.vertices[:50], dtype=torch.float32) - torch.tensor([0.3, -0.2, 0.1])) \
@@ -112,3 +116,22 @@ def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
     with torch.no_grad():
         assert field(normalised).abs().max() < 0.01  # the loaded model's zero set is the mesh
     assert set(p.name for p in out.iterdir()) == set(sp_sdf.OUTPUT_FILES)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["chamfer"] < 0.01 and metrics["iou"] > 0.95
+    for name in ("losses.png", "slice.png", "preview.png"):
+        image = matplotlib.image.imread(out / name)
+        assert min(image.shape[:2]) > 200 and image[..., :3].std() > 0.05
+
+
+def test_compare_writes_one_row_per_variant(sphere_xyz, tmp_path):
+    tiny = ["--iters", "12", "--batch", "300", "--levels", "3", "--log2-table", "10",
+            "--finest-res", "32", "--hidden", "16", "--resolution", "24"]
+    out = tmp_path / "cmp"
+    sp_sdf.main([str(sphere_xyz), "--out", str(out), "--compare", "none,exp,sine", *tiny])
+    rows = (out / "compare.md").read_text().strip().splitlines()
+    assert len(rows) == 2 + 3 and [r.split("|")[1].strip() for r in rows[2:]] == ["none", "exp", "sine"]
+    for variant in ("none", "exp", "sine"):
+        assert (out / variant / "mesh.ply").is_file() and (out / variant / "losses.csv").is_file()
+    assert matplotlib.image.imread(out / "compare.png")[..., :3].std() > 0.05
+    alphas = [float(r.split(",")[2]) for r in (out / "none" / "losses.csv").read_text().splitlines()[1:]]
+    assert alphas == [0.0] * 12

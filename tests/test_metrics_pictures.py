@@ -1,0 +1,233 @@
+"""Tests of the Metrics and Pictures sections. Every expectation is derived by hand
+(geometry, or the statistics of uniform samples), never taken from the code's output."""
+import time
+
+import matplotlib.image
+import numpy as np
+import pytest
+import trimesh
+
+import sp_sdf
+
+# Meshes are moved and scaled to arbitrary coordinates: the metrics must undo that.
+SHIFT, SCALE = np.array([5.0, -2.0, 1.0]), 3.7
+
+
+def placed(mesh):
+    return trimesh.Trimesh(mesh.vertices * SCALE + SHIFT, mesh.faces, process=False)
+
+
+def sphere(radius=1.0, center=(0, 0, 0), subdivisions=5):
+    return trimesh.creation.icosphere(subdivisions, radius).apply_translation(center)
+
+
+def unit_diagonal(radius):
+    """The bounding-box diagonal of a sphere: its box is a cube of side 2r."""
+    return 2 * radius * np.sqrt(3)
+
+
+# ----------------------------------------------------------------------------
+# Metrics
+
+
+def test_identical_meshes_give_only_the_sampling_floor():
+    # Two independent draws of n uniform points on a surface of area S: near a point,
+    # the other draw is a planar Poisson process of density n / S, whose nearest
+    # point is at mean distance 0.5 sqrt(S / n) and beyond t with probability
+    # exp(-pi t^2 n / S). The sphere of unit diagonal has radius 1/(2 sqrt 3), S = pi/3.
+    n, area = 20_000, np.pi / 3
+    m = sp_sdf.mesh_metrics(placed(sphere()), placed(sphere()), samples=n)
+    assert m["chamfer"] == pytest.approx(0.5 * np.sqrt(area / n), rel=0.1)
+    # all 2n nearest distances below t, but for a chance of 2n exp(-pi t^2 n / S) = 1e-3
+    assert m["hausdorff"] < np.sqrt(np.log(2 * n / 1e-3) * area / (np.pi * n))
+    assert m["iou"] == 1.0
+    assert m["components"] == 1
+    assert m["samples"] == n
+
+
+def test_concentric_spheres():
+    # gt is the bigger sphere, so distances are in units of its diagonal 2 R sqrt 3
+    r, R = 1.0, 1.2
+    m = sp_sdf.mesh_metrics(placed(sphere(r)), placed(sphere(R)), samples=50_000)
+    gap = (R - r) / unit_diagonal(R)
+    assert m["chamfer"] == pytest.approx(gap, rel=0.02)
+    # the farthest point also has the sideways gap to the nearest sample (about 0.01)
+    assert gap * 0.99 < m["hausdorff"] < gap * 1.03
+    # IoU = volume ratio; its sampling std is sqrt(p (1 - p) / n_union) ~ 0.0035, where
+    # n_union ~ 0.39 n of the points fall in the bigger ball (its share of the box)
+    assert m["iou"] == pytest.approx((r / R) ** 3, abs=0.012)
+
+
+def test_a_far_away_piece_is_a_component_and_the_hausdorff_distance():
+    gt = sphere(1.0, subdivisions=4)
+    blob = sphere(0.2, center=(3, 0, 0), subdivisions=3)
+    pred = trimesh.util.concatenate([gt, blob])
+    m = sp_sdf.mesh_metrics(placed(pred), placed(gt), samples=50_000)
+    assert m["components"] == 2
+    # the blob's far side, at x = 3.2, is 2.2 from the gt's nearest point (1, 0, 0)
+    assert m["hausdorff"] == pytest.approx(2.2 / unit_diagonal(1.0), rel=0.01)
+    # IoU is sampled in the ground truth's box, which the blob lies outside of
+    assert m["iou"] == 1.0
+
+
+def holed_sphere():
+    """A UV sphere of radius 1 without its faces above the ring at z0 ~ 0.92: the hole
+    is bounded by that ring, a circle of radius sqrt(1 - z0^2) in the plane z = z0."""
+    closed = trimesh.creation.uv_sphere(1.0, count=[32, 64])
+    z = closed.vertices[:, 2]
+    z0 = np.unique(z[z > 0.9]).min()
+    keep = z[closed.faces].min(1) < z0 - 1e-9
+    return closed, trimesh.Trimesh(closed.vertices, closed.faces[keep], process=False), z0
+
+
+def winding_on_axis(h, z0):
+    """Winding number of the holed unit sphere at (0, 0, h), h < z0: 1 inside the
+    sphere (0 outside) minus the hole's share. The hole subtends the solid angle of
+    its boundary disc, 2 pi (1 - cos), cos = (z0 - h) / distance to the rim."""
+    rim = np.hypot(z0 - h, np.sqrt(1 - z0 ** 2))
+    return (np.abs(h) < 1) - (1 - (z0 - h) / rim) / 2
+
+
+def test_winding_number_of_a_sphere_with_a_hole():
+    closed, holed, z0 = holed_sphere()
+    assert closed.is_watertight and not holed.is_watertight
+    h = np.array([-1.5, -0.9, -0.5, 0.0, 0.5, 0.85])
+    points = np.stack([0 * h, 0 * h, h], 1)
+    expected = winding_on_axis(h, z0)
+    assert expected[3] == pytest.approx((1 + z0) / 2)  # at the centre: the cap's share
+    # the exact sum of solid angles, then the tree's approximation (error < ~0.06),
+    # which goes to the exact sum as beta grows
+    tri = holed.triangles
+    exact = [sp_sdf.solid_angle(tri[:, 0] - p, tri[:, 1] - p, tri[:, 2] - p).sum() / (4 * np.pi)
+             for p in points]
+    assert exact == pytest.approx(expected, abs=1e-3)
+    assert sp_sdf.winding_number(holed, points) == pytest.approx(expected, abs=0.03)
+    assert sp_sdf.winding_number(holed, points, beta=6) == pytest.approx(expected, abs=0.005)
+    # away from the hole (z < 0), where its share is below (1 - z0) / 2 = 0.04 (at the
+    # centre): ~1 inside, ~0 outside, up to that share and the tree's error
+    rng = np.random.default_rng(0)
+    direction = rng.normal(size=(2000, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    direction = direction[direction[:, 2] < 0]
+    w_in = sp_sdf.winding_number(holed, direction * rng.uniform(0, 0.9, (len(direction), 1)))
+    w_out = sp_sdf.winding_number(holed, direction * rng.uniform(1.1, 3, (len(direction), 1)))
+    assert np.abs(w_in - 1).max() < 0.08 and np.abs(w_out).max() < 0.08
+
+
+def test_iou_of_a_mesh_with_a_hole():
+    closed = sphere(subdivisions=4)
+    removed = closed.triangles_center[:, 2] > 0.9  # 5 % of the faces
+    holed = trimesh.Trimesh(closed.vertices, closed.faces[~removed], process=False)
+    assert not holed.is_watertight
+    # Inside, the holed mesh's w = 1 - w(removed faces), and that is > 0.5 below the
+    # plane z = z0 under all removed faces, as they cannot fill half the view from
+    # there. So only the cap above z0 can be lost: volume pi h^2 (3 - h) / 3, h = 1 - z0.
+    z0 = closed.vertices[closed.faces[removed], 2].min()
+    lost = np.pi * (1 - z0) ** 2 * (2 + z0) / 3 / (4 * np.pi / 3)
+    iou = sp_sdf.mesh_metrics(placed(holed), placed(closed), samples=20_000)["iou"]
+    assert 1 - lost - 0.003 < iou <= 1  # 0.003: 3 sampling std of the lost share
+
+
+def test_components_counts_pieces_not_vertices():
+    two = trimesh.util.concatenate([sphere(subdivisions=2),
+                                    sphere(center=(3, 0, 0), subdivisions=2)])
+    lone_vertex = trimesh.Trimesh(np.vstack([two.vertices, [9, 9, 9]]), two.faces, process=False)
+    assert sp_sdf.components(sphere(subdivisions=2)) == 1
+    assert sp_sdf.components(lone_vertex) == 2
+
+
+# ----------------------------------------------------------------------------
+# Pictures
+
+
+def read_png(path, width, height):
+    """The picture, after checking that it is a PNG of about the given size, not blank."""
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    image = matplotlib.image.imread(path)
+    assert 0.8 * width <= image.shape[1] <= 1.25 * width
+    assert 0.8 * height <= image.shape[0] <= 1.25 * height
+    assert image[..., :3].std() > 0.05  # a blank or single-colour picture has ~0
+    return image
+
+
+def fake_log(steps=300, as_strings=False):
+    rows = []
+    for step in range(steps):
+        alpha = 0.02 * 0.01 ** (step / 100) if step < 100 else 0.0
+        terms = dict(surface=100 * np.exp(-step / 30) + 0.1, normal=3 * np.exp(-step / 100) + 0.2,
+                     eikonal=0.5 + 0.1 * np.sin(step), offsurface=np.exp(-step / 50) + 0.01)
+        row = dict(step=step, seconds=0.1 * step, alpha=alpha, total=sum(terms.values()), **terms)
+        rows.append({k: str(v) for k, v in row.items()} if as_strings else row)
+    return rows
+
+
+@pytest.mark.parametrize("as_strings", [False, True])  # as returned by train, as read from csv
+def test_plot_losses(tmp_path, as_strings):
+    path = tmp_path / "losses.png"
+    sp_sdf.plot_losses(fake_log(as_strings=as_strings), path)
+    read_png(path, 700, 400)
+    assert path.stat().st_size < 200_000
+
+
+def test_plot_slice_puts_the_first_index_horizontal(tmp_path):
+    u = np.linspace(-1, 1, 128)
+    values = np.repeat(u[:, None], 128, axis=1)  # f = u, the horizontal coordinate
+    path = tmp_path / "slice.png"
+    sp_sdf.plot_slice(values, path, title="f = u")
+    image = read_png(path, 520, 440)
+    h, w = image.shape[:2]
+    patch = lambda x: np.median(image[h // 2 - 5:h // 2 + 5, int(x * w):int(x * w) + 10, :3],
+                                axis=(0, 1))
+    left, right = patch(0.2), patch(0.65)  # inside the plot, which spans ~0.13-0.75 of w
+    assert left[2] > left[0] + 0.2 and right[0] > right[2] + 0.2  # blue left, red right
+
+
+def test_plot_slice_of_a_circle(tmp_path):
+    u = np.linspace(-1, 1, 200)
+    values = np.hypot(u[:, None], u[None, :]) - 0.5
+    path = tmp_path / "slice.png"
+    sp_sdf.plot_slice(values, path)
+    read_png(path, 520, 440)
+
+
+def test_render_views_of_a_sphere_frame_and_light_it():
+    image = sp_sdf.render_views(sphere(subdivisions=3), [(20, 30)], size=200)[0]
+    covered = (image < 0.99).any(axis=2)
+    # a sphere's outline is a disc; the picture fits it to 92 % of the width
+    assert covered.mean() == pytest.approx(np.pi * 0.46 ** 2, rel=0.02)
+    # the light comes from the upper left
+    brightness = np.where(covered, image.mean(axis=2), np.nan)
+    assert np.nanmean(brightness[:100, :100]) > np.nanmean(brightness[100:, 100:]) + 0.1
+
+
+def test_render_preview_of_a_million_faces(tmp_path):
+    mesh = sphere(subdivisions=8)  # 1.3M faces
+    path = tmp_path / "preview.png"
+    start = time.perf_counter()
+    sp_sdf.render_preview(mesh, path, title=f"{len(mesh.faces)} faces")
+    print(f"render_preview: {len(mesh.faces)} faces in {time.perf_counter() - start:.1f} s")
+    read_png(path, 960, 350)
+
+
+def test_plot_compare(tmp_path):
+    a, b = sphere(subdivisions=4), sphere(subdivisions=2)
+    image = sp_sdf.render_views(a, [(0, 0)], size=100)[0]  # a preview made beforehand
+    path = tmp_path / "compare.png"
+    logs = {"fine": fake_log(), "coarse": fake_log(200), "pre-rendered": fake_log(100)}
+    sp_sdf.plot_compare({"fine": a, "coarse": b, "pre-rendered": image}, logs, path)
+    read_png(path, 780, 560)
+
+
+def test_compare_table():
+    results = {"no SP": dict(chamfer=0.00123456, hausdorff=0.0456789, iou=0.987654,
+                             components=3, train_seconds=12.345),
+               "SP": dict(chamfer=0.001, hausdorff=0.02, iou=1.0, components=1,
+                          train_seconds=100.0)}
+    lines = sp_sdf.compare_table(results).splitlines()
+    assert len(lines) == 4
+    header = [cell.strip() for cell in lines[0].strip("|").split("|")]
+    assert header == ["method", "Chamfer", "Hausdorff", "IoU", "components", "train s"]
+    assert [cell.strip() for cell in lines[2].strip("|").split("|")] == [
+        "no SP", "0.001235", "0.04568", "0.9877", "3", "12.3"]
+    assert [cell.strip() for cell in lines[3].strip("|").split("|")] == [
+        "SP", "0.001", "0.02", "1.0000", "1", "100.0"]
