@@ -92,7 +92,7 @@ class Settings:
     noise: str = knob("exp", "SP schedule of alpha: none, exp (decay), constant, sine",
                       choices=("none", "exp", "constant", "sine"))
     alpha: float = knob(0.02, "SP noise standard deviation at the start, as a fraction of the "
-                              "bounding-box diagonal (0.02 = 2 %%, the report's value)", ge=0)
+                              "bounding-box diagonal (0.02 = 2 %, the report's value)", ge=0)
     sp_frac: float = knob(1 / 3, "fraction of training with SP noise; alpha is exactly 0 after it",
                           ge=0, le=1)
     exp_floor: float = knob(0.01, "exp: alpha decays to this fraction of its start over the SP phase",
@@ -523,8 +523,10 @@ def train(cloud: PointCloud, s: Settings, progress=True):
     normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
     mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
     # [2]: beta2 = 0.99 and a tiny eps, so rarely-touched table entries still move.
+    # fused: one pass over the 12M table entries instead of a dozen (6x faster on a CPU).
     opt = torch.optim.Adam([dict(params=[field.encoding.table], lr=s.lr_table),
-                            dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15, fused=device.type != "mps")
+                            dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
+                           fused=device.type in ("cpu", "cuda"))
     log, start = [], time.perf_counter()
     # disable=None: a bar on a terminal, none in a log file
     bar = tqdm(range(s.iters), disable=None if progress else True, desc="training", unit="step")
@@ -584,7 +586,8 @@ def extract_mesh(values, cloud: PointCloud):
     import trimesh
     from skimage.measure import marching_cubes
     if not values.min() < 0 < values.max():
-        raise RuntimeError("the learned field has no zero crossing on the grid: no surface")
+        raise UserError("the learned field has no zero crossing on the grid, so no surface: "
+                        "try more --iters, or a --init-radius that fits the shape")
     h = 2 / (values.shape[0] - 1)
     # skimage's default winding makes the face normals point to increasing f: outward
     verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(h, h, h))
@@ -1068,13 +1071,13 @@ def make_parser():
         m, opt = f.metadata, "--" + f.name.replace("_", "-")
         if f.type is bool:
             p.add_argument(opt, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
-                           help=m["help"])
+                           help=m["help"].replace("%", "%%"))
             continue
         default = "" if f.default is None else f" (default: {f.default:.4g})" if isinstance(
             f.default, float) else f" (default: {f.default})"
         p.add_argument(opt, type=f.type, choices=m["choices"], default=argparse.SUPPRESS,
                        metavar=None if m["choices"] else f.type.__name__.upper(),
-                       help=m["help"] + default)
+                       help=m["help"].replace("%", "%%") + default)
     return p
 
 
