@@ -118,6 +118,7 @@ class Settings:
                                    "the diagonal (the report's noisy bunny: 0.01)", ge=0)
     mesh_points: int = knob(250_000, "points sampled from a mesh input", ge=1)
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2)
+    samples: int = knob(100_000, "points sampled for each metric (Chamfer, Hausdorff, IoU)", ge=1)
 
     def __post_init__(self):
         check_knob(self.__dataclass_fields__["loss"], self.loss)  # it chooses the weights
@@ -408,11 +409,14 @@ class SDFField(nn.Module):
         return self.out(h).squeeze(-1)
 
 
-def field_and_gradient(field, x, x_encoding=None):
-    """f(x) and grad_x f. create_graph=True lets the losses back-propagate through
-    the gradient, which needs the second derivatives of the encoding and the MLP."""
-    x = x.requires_grad_(True)
-    f = field(x, x_encoding)
+def field_and_gradient(field, x, alpha=0.0):
+    """f(x) and grad_x f, with the hash grid queried at a noisy copy of x when alpha > 0
+    (stochastic preconditioning, below). The copy must be made from the x that autograd
+    tracks: then the noise is a shift, and grad f is the gradient at the clean point
+    through both paths, x itself and the encoding. create_graph=True lets the losses
+    back-propagate through grad f, which needs second derivatives of the whole field."""
+    x = x.detach().requires_grad_(True)
+    f = field(x, noisy_query(x, alpha) if alpha > 0 else None)
     (grad,) = torch.autograd.grad(f.sum(), x, create_graph=True)
     return f, grad
 
@@ -535,7 +539,7 @@ def train(cloud: PointCloud, s: Settings, progress=True):
         off = torch.rand(s.batch, 3, device=device) * 2 - 1  # uniform in [-1, 1]^3
         x = torch.cat([points[pick], off])
         alpha = sp_alpha(step, s)
-        f, grad = field_and_gradient(field, x, noisy_query(x, alpha) if alpha > 0 else None)
+        f, grad = field_and_gradient(field, x, alpha)
         terms = loss_terms(s, f, grad, None if normals is None else normals[pick], s.batch)
         total = sum(terms.values())
         opt.zero_grad(set_to_none=True)
@@ -1057,8 +1061,8 @@ def make_parser():
                    help=".xyz point cloud (x y z [nx ny nz]) or mesh (.obj .ply .off .stl) "
                         "(default: shapes/creature.xyz)")
     p.add_argument("--out", help="output folder (default: out/<input name>/)")
-    p.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input "
-                                "(a mesh input is its own ground truth)")
+    p.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input (default: "
+                                "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
     p.add_argument("--compare", type=comma_list, metavar="NOISE,NOISE",
                    help="run each SP schedule (e.g. none,exp,sine) with the same seed and data, "
                         "then write compare.md and compare.png")
@@ -1131,7 +1135,7 @@ def run(cloud: PointCloud, s: Settings, out, input_path, quiet=False):
     metrics = None
     if cloud.gt_mesh is not None:
         t0 = time.perf_counter()
-        metrics = dict(mesh_metrics(mesh, cloud.gt_mesh), train_seconds=round(seconds, 1))
+        metrics = dict(mesh_metrics(mesh, cloud.gt_mesh, s.samples), train_seconds=round(seconds, 1))
         write_json(out / "metrics.json", metrics)
         say(f"metrics ({metrics['samples']} samples, {time.perf_counter() - t0:.0f} s): "
             + ", ".join(f"{k} {metrics[k]:.4g}" for k in ("chamfer", "hausdorff", "iou", "components")))
@@ -1167,10 +1171,14 @@ def main(argv=None):
                                 f"them (--w-normal {v.w_normal:g}): use --loss hotspot, or --w-normal 0")
         print(f"read {len(cloud.points)} points{' with normals' if cloud.normals is not None else ''}"
               f" from {inp} in {time.perf_counter() - t0:.1f} s")
+        beside = Path(inp).with_name(Path(inp).stem + "_gt.ply")  # as in shapes/
+        if gt is None and Path(inp).suffix == ".xyz" and beside.is_file():
+            gt = str(beside)
         if gt:
             if not Path(gt).is_file():
                 raise UserError(f"--gt {gt}: no such file")
             cloud.gt_mesh = read_mesh(Path(gt))
+            print(f"ground truth: {gt}")
         single = list(variants) == ["run"]
         names = OUTPUT_FILES if single else [f"{v}/{f}" for v in variants for f in OUTPUT_FILES]
         out = prepare_out_dir(out, names, [inp, gt])

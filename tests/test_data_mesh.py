@@ -85,7 +85,7 @@ def test_grid_evaluation_matches_pointwise_evaluation():
 
 
 FAST = ["--iters", "100", "--batch", "1500", "--levels", "6", "--log2-table", "14",
-        "--finest-res", "128", "--hidden", "32", "--resolution", "48", "--lr-table", "3e-3"]
+        "--finest-res", "128", "--hidden", "32", "--resolution", "48", "--samples", "20000"]
 
 
 def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
@@ -125,11 +125,15 @@ def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
 
 def test_compare_writes_one_row_per_variant(sphere_xyz, tmp_path):
     tiny = ["--iters", "12", "--batch", "300", "--levels", "3", "--log2-table", "10",
-            "--finest-res", "32", "--hidden", "16", "--resolution", "24"]
+            "--finest-res", "32", "--hidden", "16", "--resolution", "24", "--samples", "3000"]
     out = tmp_path / "cmp"
+    # NAME_gt.ply beside NAME.xyz is the ground truth, as in shapes/
+    trimesh.creation.icosphere(4, 0.7).apply_translation([0.3, -0.2, 0.1]).export(tmp_path / "sphere_gt.ply")
     sp_sdf.main([str(sphere_xyz), "--out", str(out), "--compare", "none,exp,sine", *tiny])
     rows = (out / "compare.md").read_text().strip().splitlines()
     assert len(rows) == 2 + 3 and [r.split("|")[1].strip() for r in rows[2:]] == ["none", "exp", "sine"]
+    chamfer = [float(r.split("|")[2]) for r in rows[2:]]  # (12 steps fit nothing yet)
+    assert all(0 < c < 0.5 for c in chamfer)
     for variant in ("none", "exp", "sine"):
         assert (out / variant / "mesh.ply").is_file() and (out / variant / "losses.csv").is_file()
     assert matplotlib.image.imread(out / "compare.png")[..., :3].std() > 0.05

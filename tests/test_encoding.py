@@ -150,21 +150,38 @@ def test_field_gradcheck_and_gradgradcheck(activation, skip):
         assert torch.autograd.gradgradcheck(field, (x,), eps=1e-7, atol=1e-5)  # but kinks break FD
 
 
-def test_field_gradient_matches_finite_differences_through_sp_input():
-    """grad f is taken at the clean point; the noisy encoding input is a shift."""
+def test_sp_gradient_is_taken_at_the_clean_point_through_the_encoding():
+    """With SP, f(x) = MLP(x, enc(x + delta)): grad f must include the encoding's path.
+    Same delta for every evaluation (same seed), compared with central differences."""
     torch.manual_seed(0)
     field = sp_sdf.SDFField(small_settings()).double()
-    with torch.no_grad():
+    with torch.no_grad():  # geometric init zeroes the encoding's weights: undo that
         field.encoding.table.normal_()
+        for p in field.parameters():
+            p.add_(0.3 * torch.randn_like(p))
     x = torch.rand(4, 3, dtype=torch.float64) * 1.6 - 0.8
-    shift = 0.01 * torch.randn_like(x)
-    f, g = sp_sdf.field_and_gradient(field, x.clone(), x + shift)
+    x[0] = torch.tensor([0.99, 0.0, -0.99])  # its noisy copy is likely reflected at a wall
+    alpha = 0.01
+
+    def f_with_noise(points, seed=1):
+        torch.manual_seed(seed)
+        return field(points, sp_sdf.noisy_query(points, alpha))
+
+    torch.manual_seed(1)
+    f, g = sp_sdf.field_and_gradient(field, x.clone(), alpha)
+    assert torch.allclose(f, f_with_noise(x))
     eps = 1e-6
     for k in range(3):
         e = torch.zeros(3, dtype=torch.float64)
         e[k] = eps
-        fd = (field(x + e, x + shift + e) - field(x - e, x + shift - e)) / (2 * eps)
-        assert torch.allclose(g[:, k], fd.detach(), atol=1e-6)
+        fd = (f_with_noise(x + e) - f_with_noise(x - e)) / (2 * eps)
+        assert torch.allclose(g[:, k], fd.detach(), atol=1e-5)
+    # and the encoding's part is not negligible: without it the gradient differs
+    torch.manual_seed(1)
+    noisy = sp_sdf.noisy_query(x, alpha)
+    xx = x.clone().requires_grad_()
+    (g_mlp_only,) = torch.autograd.grad(field(xx, noisy).sum(), xx)
+    assert (g_mlp_only - g).abs().max() > 0.1
 
 
 @pytest.mark.parametrize("radius,activation", [(0.5, "softplus"), (0.3, "softplus"), (0.5, "relu")])
