@@ -74,18 +74,19 @@ class Settings:
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
     lr_table: float = knob(3e-3, "Adam learning rate of the hash table: each entry sees few "
                                  "points per step, so it takes larger steps than the MLP", gt=0)
-    seed: int = knob(0, "random seed: the same seed repeats a run on the same machine")
+    seed: int = knob(0, "random seed: the same seed repeats a run on the same machine",
+                     ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "where to train: auto picks cuda, then mps, then cpu",
                        choices=("auto", "cpu", "cuda", "mps"))
     # losses (6) and (10)
     loss: str = knob("siren", "siren: surface + normal + eikonal + off-surface, eq. (6); "
                               "hotspot: surface + eikonal + heat, eq. (10), needs no normals",
                      choices=("siren", "hotspot"))
-    w_surface: float = knob(None, "weight of the surface loss (2) [siren 3e3, hotspot 500]", ge=0)
-    w_normal: float = knob(None, "weight of the normal loss (3) [siren 1e2, hotspot 0]", ge=0)
-    w_eikonal: float = knob(None, "weight of the eikonal loss (4) [siren 5, hotspot 3]", ge=0)
-    w_offsurface: float = knob(None, "weight of the off-surface loss (5) [siren 1e2, hotspot 0]", ge=0)
-    w_heat: float = knob(None, "weight of the heat loss (9) [siren 0, hotspot 3]", ge=0)
+    w_surface: float | None = knob(None, "weight of the surface loss (2) [siren 3e3, hotspot 500]", ge=0)
+    w_normal: float | None = knob(None, "weight of the normal loss (3) [siren 1e2, hotspot 0]", ge=0)
+    w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) [siren 5, hotspot 3]", ge=0)
+    w_offsurface: float | None = knob(None, "weight of the off-surface loss (5) [siren 1e2, hotspot 0]", ge=0)
+    w_heat: float | None = knob(None, "weight of the heat loss (9) [siren 0, hotspot 3]", ge=0)
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float = knob(15.0, "lambda of the heat loss (9): exp(-2 lambda |f|)", gt=0)
     # stochastic preconditioning
@@ -102,9 +103,9 @@ class Settings:
     # the field
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
-    log2_table: int = knob(19, "log2 of the hash-table entries per level", ge=4, le=30)
+    log2_table: int = knob(19, "log2 of the hash-table entries per level", ge=4, le=24)
     base_res: int = knob(16, "grid resolution of the coarsest level", ge=1)
-    finest_res: int = knob(2048, "grid resolution of the finest level", ge=1)
+    finest_res: int = knob(2048, "grid resolution of the finest level", ge=1, le=2 ** 16)
     smoothstep: bool = knob(False, "interpolate with smoothstep t^2(3-2t), which makes grad f continuous")
     hidden: int = knob(64, "MLP width", ge=1)
     layers: int = knob(2, "MLP hidden layers", ge=1)
@@ -117,7 +118,7 @@ class Settings:
     input_noise: float = knob(0.0, "Gaussian noise added to the input points, as a fraction of "
                                    "the diagonal (the report's noisy bunny: 0.01)", ge=0)
     mesh_points: int = knob(250_000, "points sampled from a mesh input", ge=1)
-    resolution: int = knob(256, "marching-cubes grid points per axis", ge=2)
+    resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
     samples: int = knob(100_000, "points sampled for each metric (Chamfer, Hausdorff, IoU)", ge=1)
 
     def __post_init__(self):
@@ -127,8 +128,11 @@ class Settings:
                 setattr(self, name, value)
         for f in dataclasses.fields(self):
             check_knob(f, getattr(self, f.name))
-        if self.skip > self.layers:
-            raise ValueError(f"--skip must be at most --layers ({self.layers}), got {self.skip}")
+        if self.skip == 1 or self.skip > self.layers:
+            raise ValueError(f"--skip must be 0 or between 2 and --layers ({self.layers}), "
+                             f"got {self.skip}")
+        if not any(getattr(self, "w_" + name) > 0 for name in LOSS_TERMS):
+            raise ValueError("at least one loss weight (--w-surface ... --w-heat) must be > 0")
         if self.finest_res < self.base_res:
             raise ValueError(f"--finest-res must be >= --base-res ({self.base_res}), got {self.finest_res}")
 
@@ -147,10 +151,12 @@ def check_knob(f, value):
         raise ValueError(f"{opt} must be one of {', '.join(m['choices'])}, got {value!r}")
     if isinstance(value, float) and not math.isfinite(value):
         raise ValueError(f"{opt} must be a finite number, got {value}")
-    for bound, ok, word in (("ge", lambda v, b: v >= b, ">="), ("gt", lambda v, b: v > b, ">"),
-                            ("le", lambda v, b: v <= b, "<=")):
-        if m[bound] is not None and not ok(value, m[bound]):
-            raise ValueError(f"{opt} must be {word} {m[bound]:g}, got {value:g}")
+    if m["ge"] is not None and not value >= m["ge"]:
+        raise ValueError(f"{opt} must be >= {m['ge']:g}, got {value:g}")
+    if m["gt"] is not None and not value > m["gt"]:
+        raise ValueError(f"{opt} must be > {m['gt']:g}, got {value:g}")
+    if m["le"] is not None and not value <= m["le"]:
+        raise ValueError(f"{opt} must be <= {m['le']:g}, got {value:g}")
 
 
 # ----------------------------------------------------------------------------
@@ -176,11 +182,13 @@ MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
 def load_input(path, s: Settings) -> PointCloud:
     """Read an .xyz point cloud or sample a mesh; check it; normalise it."""
     path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder, not a file")
     if not path.is_file():
         raise UserError(f"{path}: no such file")
-    suffix = path.suffix.lower()
+    suffix, gt = path.suffix.lower(), None
     if suffix == ".xyz":
-        points, normals, gt = *read_xyz(path), None
+        points, normals = read_xyz(path)
     elif suffix in MESH_SUFFIXES:
         gt = read_mesh(path)
         points, normals = sample_mesh(gt, s.mesh_points, s.seed)
@@ -188,6 +196,8 @@ def load_input(path, s: Settings) -> PointCloud:
         raise UserError(f"{path}: unsupported extension {path.suffix!r} "
                         f"(expected .xyz or a mesh: {' '.join(MESH_SUFFIXES)})")
     lo, hi = points.min(0), points.max(0)
+    if not np.isfinite(np.linalg.norm(hi - lo)):
+        raise UserError(f"{path}: coordinates too large to scale (up to {np.abs(points).max():g})")
     if np.linalg.norm(hi - lo) < 1e-9 * max(1.0, np.abs(points).max()):
         raise UserError(f"{path}: all {len(points)} points are at the same place")
     center, scale = (lo + hi) / 2, DIAGONAL / np.linalg.norm(hi - lo)
@@ -206,6 +216,8 @@ def read_xyz(path):
             data = np.loadtxt(path, dtype=np.float64, ndmin=2)
     except UnicodeDecodeError:
         raise UserError(f"{path}: not a text file")
+    except OSError as e:
+        raise UserError(f"{path}: cannot be read ({e.strerror})")
     except ValueError:  # numpy's message is vague: find the line ourselves
         raise UserError(first_bad_line(path))
     if data.size == 0:
@@ -215,9 +227,9 @@ def read_xyz(path):
     points, normals = data[:, :3], None
     if data.shape[1] == 6:
         length = np.linalg.norm(data[:, 3:], axis=1, keepdims=True)
-        if (length < 1e-12).any():
-            raise UserError(f"{path}: line {line_number(path, int(np.argmin(length)))}: "
-                            "zero-length normal")
+        zero = np.flatnonzero(length < 1e-12)
+        if len(zero):
+            raise UserError(f"{path}: line {line_number(path, zero[0])}: zero-length normal")
         normals = (data[:, 3:] / length).astype(np.float32)  # re-normalise
     return points, normals
 
@@ -344,8 +356,8 @@ class HashEncoding(nn.Module):
     def corner_index(self, coord):
         """Table row of every cell corner, (N, L, 2^dim): dense levels (a prefix,
         since resolution grows with the level) index vertices by their position,
-        the others by the hash. Products stay below 2^43 in int64, so their low
-        32 bits are the uint32 products of tiny-cuda-nn; T is a power of two, so
+        the others by the hash. Products stay below 2^49 in int64 (coordinates
+        <= 2^16), so their low 32 bits are the uint32 products of tiny-cuda-nn; T is a power of two, so
         'mod T' only reads those low bits."""
         d = self.n_dense
         dense = outer_product(coord[:, :d] * self.stride[:d, :, None], torch.add)
@@ -527,7 +539,7 @@ def train(cloud: PointCloud, s: Settings, progress=True):
     normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
     mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
     # [2]: beta2 = 0.99 and a tiny eps, so rarely-touched table entries still move.
-    # fused: one pass over the 12M table entries instead of a dozen (6x faster on a CPU).
+    # fused: one pass over the table's 12M numbers instead of a dozen (6x faster on a CPU).
     opt = torch.optim.Adam([dict(params=[field.encoding.table], lr=s.lr_table),
                             dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
                            fused=device.type in ("cpu", "cuda"))
@@ -589,6 +601,8 @@ def extract_mesh(values, cloud: PointCloud):
     """Marching cubes at f = 0, mapped back to the input's original coordinates."""
     import trimesh
     from skimage.measure import marching_cubes
+    if not np.isfinite(values).all():
+        raise UserError("training diverged: the field is NaN or infinite; try a lower --lr-table / --lr")
     if not values.min() < 0 < values.max():
         raise UserError("the learned field has no zero crossing on the grid, so no surface: "
                         "try more --iters, or a --init-radius that fits the shape")
@@ -992,6 +1006,10 @@ def compare_table(results):
 # Outputs, written whole or not at all.
 
 
+UMASK = os.umask(0)  # the only way to read the umask is to set it: set it back at once
+os.umask(UMASK)
+
+
 def write_atomic(path, write):
     """Call write(tmp_path) for a temporary file beside `path`, then rename it over
     `path`: a crash leaves no half-written output."""
@@ -1005,10 +1023,6 @@ def write_atomic(path, write):
     except BaseException:
         os.unlink(tmp)
         raise
-
-
-UMASK = os.umask(0)
-os.umask(UMASK)
 
 
 def write_csv(path, rows):
@@ -1077,10 +1091,15 @@ def make_parser():
             p.add_argument(opt, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
                            help=m["help"].replace("%", "%%"))
             continue
-        default = "" if f.default is None else f" (default: {f.default:.4g})" if isinstance(
-            f.default, float) else f" (default: {f.default})"
-        p.add_argument(opt, type=f.type, choices=m["choices"], default=argparse.SUPPRESS,
-                       metavar=None if m["choices"] else f.type.__name__.upper(),
+        kind = float if f.default is None else f.type  # the loss weights: float | None
+        if f.default is None:
+            default = ""  # their help names the default of each --loss
+        elif kind is float:
+            default = f" (default: {f.default:.4g})"
+        else:
+            default = f" (default: {f.default})"
+        p.add_argument(opt, type=kind, choices=m["choices"], default=argparse.SUPPRESS,
+                       metavar=None if m["choices"] else kind.__name__.upper(),
                        help=m["help"].replace("%", "%%") + default)
     return p
 
@@ -1091,6 +1110,13 @@ def parse_args(argv):
     args = vars(make_parser().parse_args(argv))
     inp, out, gt, preset = args.pop("input"), args.pop("out"), args.pop("gt"), args.pop("preset")
     noises, losses = args.pop("compare"), args.pop("compare_loss")
+    for option, values, knob_name in (("--compare", noises, "noise"), ("--compare-loss", losses, "loss")):
+        if values is None:
+            continue
+        if not values or len(set(values)) != len(values):
+            raise UserError(f"{option}: expected a comma-separated list without repeats, got {values}")
+        if knob_name in args:
+            raise UserError(f"{option} sets --{knob_name} for each run: give one of them, not both")
     base = {**(PAPER_PRESET if preset == "paper" else {}), **args}
     variants = {}
     for noise in noises or [None]:
@@ -1172,7 +1198,7 @@ def main(argv=None):
         print(f"read {len(cloud.points)} points{' with normals' if cloud.normals is not None else ''}"
               f" from {inp} in {time.perf_counter() - t0:.1f} s")
         beside = Path(inp).with_name(Path(inp).stem + "_gt.ply")  # as in shapes/
-        if gt is None and Path(inp).suffix == ".xyz" and beside.is_file():
+        if gt is None and Path(inp).suffix.lower() == ".xyz" and beside.is_file():
             gt = str(beside)
         if gt:
             if not Path(gt).is_file():
@@ -1188,6 +1214,10 @@ def main(argv=None):
             compare(cloud, variants, out, inp)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except (MemoryError, torch.OutOfMemoryError):
+        print("error: out of memory: try a smaller --batch, --resolution or --log2-table",
+              file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         print("error: interrupted; the outputs written so far are complete", file=sys.stderr)

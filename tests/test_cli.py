@@ -24,6 +24,10 @@ BAD_FILES = {  # file name, contents, words the message must contain
     "no normals for siren": ("3.xyz", "0 0 0\n1 0 0\n0 1 0\n", ["no normals", "--loss hotspot"]),
     "broken mesh": ("m.obj", "this is not an obj\n", ["mesh"]),
     "broken ply": ("m.ply", "ply\nformat nonsense\n", ["mesh"]),
+    "ply without faces": ("v.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n"
+                          "property float y\nproperty float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n",
+                          ["no faces"]),
+    "huge coordinates": ("h.xyz", "1e308 0 0 1 0 0\n-1e308 0 0 1 0 0\n", ["too large"]),
 }
 BAD_OPTIONS = {
     "negative iters": (["--iters", "-5"], ["--iters", ">= 1"]),
@@ -44,6 +48,15 @@ BAD_OPTIONS = {
     "unknown preset": (["--preset", "huge"], ["--preset"]),
     "unknown compare": (["--compare", "none,gauss"], ["--compare", "gauss"]),
     "unknown compare loss": (["--compare-loss", "siren,l1"], ["--compare", "l1"]),
+    "empty compare": (["--compare", ","], ["--compare", "list"]),
+    "repeated compare": (["--compare", "exp,exp"], ["--compare", "repeats"]),
+    "compare and noise": (["--compare", "none,exp", "--noise", "sine"], ["--compare", "--noise"]),
+    "all weights zero": (["--w-surface", "0", "--w-normal", "0", "--w-eikonal", "0",
+                          "--w-offsurface", "0"], ["weight"]),
+    "negative seed": (["--seed", "-1"], ["--seed", ">= 0"]),
+    "skip 1": (["--skip", "1"], ["--skip"]),
+    "resolution too large": (["--resolution", "5000"], ["--resolution", "<= 1024"]),
+    "missing gt": (["--gt", "/nonexistent/gt.ply"], ["--gt", "no such file"]),
 }
 
 
@@ -68,6 +81,12 @@ def test_bad_files(tmp_path, capsys, case):
     out = tmp_path / "out"
     expect_error(capsys, [str(path), "--out", str(out)], [name] + words, out)
     assert path.read_bytes() == (text if isinstance(text, bytes) else text.encode())  # untouched
+
+
+def test_folder_as_input(tmp_path, capsys):
+    (tmp_path / "d.xyz").mkdir()
+    expect_error(capsys, [str(tmp_path / "d.xyz"), "--out", str(tmp_path / "o")], ["is a folder"],
+                 tmp_path / "o")
 
 
 def test_missing_file(tmp_path, capsys):

@@ -68,6 +68,34 @@ def test_dense_levels_are_collision_free_and_hashed_levels_match_uint32_hash():
     assert sizes[-1][0] + sizes[-1][1] == enc.table.shape[0]
 
 
+def test_forward_matches_a_per_point_reference_on_hashed_levels():
+    """The vectorised lookup against a plain loop: per point, per level, the 8
+    corners' rows from the uint32 hash (or the dense index), trilinear weights."""
+    torch.manual_seed(0)
+    enc = sp_sdf.HashEncoding(3, **SMALL).double()
+    with torch.no_grad():
+        enc.table.normal_()
+    x = torch.rand(30, 3, dtype=torch.float64) * 2 - 1
+    x[0] = torch.tensor([1.0, -1.0, 0.25])  # on the box's faces
+    T, table = enc.table_size, enc.table.detach()
+    want = torch.zeros(30, enc.levels, 2, dtype=torch.float64)
+    start = 0
+    for level in range(enc.levels):
+        r = enc.res[level].item()
+        dense = (r + 1) ** 3 <= T
+        for n, point in enumerate(x.tolist()):
+            p = [(c + 1) / 2 * r for c in point]
+            lower = [min(math.floor(c), r - 1) for c in p]
+            frac = [c - l for c, l in zip(p, lower)]
+            for corner in itertools.product((0, 1), repeat=3):
+                i, j, k = (l + c for l, c in zip(lower, corner))
+                row = i + j * (r + 1) + k * (r + 1) ** 2 if dense else tcnn_hash(i, j, k, T)
+                w = math.prod(f if c else 1 - f for f, c in zip(frac, corner))
+                want[n, level] += w * table[start + row]
+        start += (r + 1) ** 3 if dense else T
+    assert torch.allclose(enc(x).view(30, enc.levels, 2), want, atol=1e-12)
+
+
 def test_a_linear_table_is_reproduced_exactly():
     """Fill every vertex with a linear function of its position: (tri)linear
     interpolation must give that function back at any point (all levels dense)."""
