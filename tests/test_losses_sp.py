@@ -73,6 +73,14 @@ def settings(noise, **kw):
     return sp_sdf.Settings(noise=noise, iters=300, alpha=0.02, sp_frac=1 / 3, **kw)
 
 
+def test_schedule_defaults_follow_the_schedule_and_options_win():
+    assert (sp_sdf.Settings(noise="exp").alpha, sp_sdf.Settings(noise="exp").sp_frac) == (0.02, 1 / 3)
+    assert (sp_sdf.Settings(noise="sine").alpha, sp_sdf.Settings(noise="sine").sp_frac) == (0.4, 0.5)
+    assert sp_sdf.Settings(noise="sine", alpha=0.05, sp_frac=0.25).alpha == 0.05
+    s = sp_sdf.Settings(noise="sine", iters=500)  # the report's T = 250 of 500 steps
+    assert sp_sdf.sp_alpha(249, s) > 0 and sp_sdf.sp_alpha(250, s) == 0
+
+
 def test_schedule_none_and_constant():
     assert all(sp_sdf.sp_alpha(t, settings("none")) == 0 for t in range(300))
     s = settings("constant")
