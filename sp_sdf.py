@@ -503,8 +503,11 @@ def loss_terms(s: Settings, f, grad, normals, n_surface):
 
 
 def sp_alpha(step, s: Settings):
-    """alpha at a training step, as a fraction of the bounding-box diagonal."""
-    end = s.sp_frac * s.iters  # the SP phase; alpha is exactly 0 afterwards
+    """alpha at a training step, as a fraction of the bounding-box diagonal. Every
+    schedule stops at the end of the SP phase: alpha is exactly 0 afterwards, so the
+    rest of training fits the sharp field (in the report's Fig. 3 the SP run's losses
+    catch up with the baseline's there)."""
+    end = s.sp_frac * s.iters
     if s.noise == "none" or step >= end:
         return 0.0
     t = step / end
