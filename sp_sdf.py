@@ -148,7 +148,7 @@ LOSS_PRESETS = {  # the report's weights for (6); HotSpot's recommended ones for
 # almost anywhere, so in the first half of training only the MLP on the clean x can fit the
 # shape (smooth, coarse), and the grid adds detail once the noise is gone. It works: on the
 # creature (128^3, 500 steps) sine 0.4 gave Chamfer 0.0020, Hausdorff 0.0085, one piece and
-# no false surface between the legs; sine 0.02 gave SINE002; exp 0.02 EXP002.
+# no false surface between the legs; sine 0.02 gave 0.0060, 0.118 and a blob between the legs.
 SCHEDULE_PRESETS = {
     "none": dict(alpha=0.0, sp_frac=0.0),
     "exp": dict(alpha=0.02, sp_frac=1 / 3),
