@@ -589,9 +589,11 @@ def train(cloud: PointCloud, s: Settings, progress=True):
 
 
 @torch.no_grad()
-def evaluate_grid(field, resolution, chunk=2 ** 16):
+def evaluate_grid(field, resolution, chunk=2 ** 14):
     """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z].
-    Points are made and evaluated a chunk at a time, so memory stays bounded."""
+    Points are made and evaluated a chunk at a time, so memory stays bounded; small
+    chunks keep the encoding's (chunk, 16, 8) index arrays in cache (1.5x faster
+    than 2^16 points a chunk here)."""
     device = next(field.parameters()).device
     axis = torch.linspace(-1, 1, resolution, device=device)
     values = np.empty(resolution ** 3, dtype=np.float32)
