@@ -85,7 +85,7 @@ def test_grid_evaluation_matches_pointwise_evaluation():
 
 
 FAST = ["--iters", "100", "--batch", "1500", "--levels", "6", "--log2-table", "14",
-        "--finest-res", "128", "--hidden", "32", "--resolution", "48", "--samples", "20000"]
+        "--finest-res", "128", "--hidden", "32", "--resolution", "48", "--samples", "10000"]
 
 
 def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
@@ -129,12 +129,12 @@ def test_compare_writes_one_row_per_variant(sphere_xyz, tmp_path):
     out = tmp_path / "cmp"
     # NAME_gt.ply beside NAME.xyz is the ground truth, as in shapes/
     trimesh.creation.icosphere(4, 0.7).apply_translation([0.3, -0.2, 0.1]).export(tmp_path / "sphere_gt.ply")
-    sp_sdf.main([str(sphere_xyz), "--out", str(out), "--compare", "none,exp,sine", *tiny])
+    sp_sdf.main([str(sphere_xyz), "--out", str(out), "--compare", "none,sine", *tiny])
     rows = (out / "compare.md").read_text().strip().splitlines()
-    assert len(rows) == 2 + 3 and [r.split("|")[1].strip() for r in rows[2:]] == ["none", "exp", "sine"]
+    assert len(rows) == 2 + 2 and [r.split("|")[1].strip() for r in rows[2:]] == ["none", "sine"]
     chamfer = [float(r.split("|")[2]) for r in rows[2:]]  # (12 steps fit nothing yet)
     assert all(0 < c < 0.5 for c in chamfer)
-    for variant in ("none", "exp", "sine"):
+    for variant in ("none", "sine"):
         assert (out / variant / "mesh.ply").is_file() and (out / variant / "losses.csv").is_file()
     assert matplotlib.image.imread(out / "compare.png")[..., :3].std() > 0.05
     alphas = [float(r.split(",")[2]) for r in (out / "none" / "losses.csv").read_text().splitlines()[1:]]

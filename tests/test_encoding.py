@@ -128,10 +128,16 @@ def test_encoding_gradcheck_and_gradgradcheck(smoothstep):
     x = (torch.rand(6, 3, dtype=torch.float64) * 1.8 - 0.9).requires_grad_()
     assert torch.autograd.gradcheck(enc, (x,), eps=1e-7, atol=1e-5)
     assert torch.autograd.gradgradcheck(enc, (x,), eps=1e-7, atol=1e-5)
-    # with respect to the table as well (the eikonal loss needs d/dtable of grad_x)
-    table = enc.table
-    fn = lambda tab, pts: torch.func.functional_call(enc, {"table": tab}, (pts,))
-    assert torch.autograd.gradgradcheck(fn, (table.detach().requires_grad_(), x), eps=1e-7, atol=1e-5)
+    # with respect to the table as well (the eikonal loss needs d/dtable of grad_x), on a
+    # table small enough for numerical Jacobians: one dense level and one hashed level
+    tiny = sp_sdf.HashEncoding(3, levels=2, features=2, log2_table=6, base_res=2, finest_res=6,
+                               smoothstep=smoothstep).double()
+    assert tiny.n_dense == 1
+    with torch.no_grad():
+        tiny.table.normal_()
+    fn = lambda tab, pts: torch.func.functional_call(tiny, {"table": tab}, (pts,))
+    assert torch.autograd.gradgradcheck(fn, (tiny.table.detach().requires_grad_(), x[:3]),
+                                        eps=1e-7, atol=1e-5)
 
 
 def test_encoding_in_2d():
