@@ -608,14 +608,15 @@ def evaluate_grid(field, resolution, chunk=2 ** 14):
 @torch.no_grad()
 def sdf_slice(field, cloud: PointCloud, n=256):
     """f on an n x n grid of the plane through the origin across the shape's thinnest
-    extent (the side view of an animal, say), and the two axes it spans."""
+    extent (the side view of an animal, say), and the names of the two axes it spans
+    and of the axis across it."""
     device = next(field.parameters()).device
     normal = int(np.argmin(np.ptp(cloud.points, axis=0)))
     u, v = [k for k in range(3) if k != normal]
     axis = torch.linspace(-1, 1, n, device=device)
     x = torch.zeros(n, n, 3, device=device)
     x[..., u], x[..., v] = torch.meshgrid(axis, axis, indexing="ij")
-    return field(x.view(-1, 3)).view(n, n).cpu().numpy(), "xyz"[u], "xyz"[v]
+    return field(x.view(-1, 3)).view(n, n).cpu().numpy(), ("xyz"[u], "xyz"[v], "xyz"[normal])
 
 
 def extract_mesh(values, cloud: PointCloud):
@@ -1155,17 +1156,16 @@ def comma_list(text):
     return [v.strip() for v in text.split(",") if v.strip()]
 
 
-def run(cloud: PointCloud, s: Settings, out, input_path, quiet=False):
+def run(cloud: PointCloud, s: Settings, out, input_path):
     """Train, mesh, measure and draw; write every output into the folder `out`."""
-    say = (lambda *a: None) if quiet else print
     t0 = time.perf_counter()
-    field, log = train(cloud, s, progress=not quiet)
+    field, log = train(cloud, s)
     seconds = time.perf_counter() - t0
-    say(f"trained {s.iters} steps in {seconds:.1f} s ({1000 * seconds / s.iters:.0f} ms/step), "
+    print(f"trained {s.iters} steps in {seconds:.1f} s ({1000 * seconds / s.iters:.0f} ms/step), "
         f"final loss {log[-1]['total']:.4g}")
     t0 = time.perf_counter()
     mesh = extract_mesh(evaluate_grid(field, s.resolution), cloud)
-    say(f"meshed at {s.resolution}^3 in {time.perf_counter() - t0:.1f} s: "
+    print(f"meshed at {s.resolution}^3 in {time.perf_counter() - t0:.1f} s: "
         f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
     out = Path(out)
     out.mkdir(exist_ok=True)
@@ -1174,8 +1174,7 @@ def run(cloud: PointCloud, s: Settings, out, input_path, quiet=False):
     write_json(out / "settings.json", dict(input=str(input_path), **dataclasses.asdict(s)))
     write_atomic(out / "model.pt", lambda tmp: torch.save(field.state_dict(), tmp))
     write_atomic(out / "losses.png", lambda tmp: plot_losses(log, tmp))
-    values, u, v = sdf_slice(field, cloud)
-    normal = ({"x", "y", "z"} - {u, v}).pop()
+    values, (u, v, normal) = sdf_slice(field, cloud)
     write_atomic(out / "slice.png", lambda tmp: plot_slice(
         values, tmp, title=f"{Path(input_path).name}: f on the plane {normal} = 0", labels=(u, v)))
     write_atomic(out / "preview.png", lambda tmp: render_preview(mesh, tmp, title=Path(input_path).name))
@@ -1184,9 +1183,9 @@ def run(cloud: PointCloud, s: Settings, out, input_path, quiet=False):
         t0 = time.perf_counter()
         metrics = dict(mesh_metrics(mesh, cloud.gt_mesh, s.samples), train_seconds=round(seconds, 1))
         write_json(out / "metrics.json", metrics)
-        say(f"metrics ({metrics['samples']} samples, {time.perf_counter() - t0:.0f} s): "
+        print(f"metrics ({metrics['samples']} samples, {time.perf_counter() - t0:.0f} s): "
             + ", ".join(f"{k} {metrics[k]:.4g}" for k in ("chamfer", "hausdorff", "iou", "components")))
-    say(f"wrote {out}/")
+    print(f"wrote {out}/")
     return dict(field=field, mesh=mesh, log=log, metrics=metrics, train_seconds=seconds)
 
 
