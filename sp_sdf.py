@@ -33,6 +33,7 @@ References
 import argparse
 import csv
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -119,6 +120,8 @@ class Settings:
                                    "the diagonal (the report's noisy bunny: 0.01)", ge=0)
     mesh_points: int = knob(250_000, "points sampled from a mesh input", ge=1)
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
+    lipschitz: float = knob(2.0, "meshing computes f point by point only where the surface can be "
+                                 "if |grad f| <= this (0: at every grid point)", ge=0)
     samples: int = knob(100_000, "points sampled for each metric (Chamfer, Hausdorff, IoU)", ge=1)
 
     def __post_init__(self):
@@ -341,53 +344,77 @@ class HashEncoding(nn.Module):
         self.register_buffer("stride", torch.tensor([[(r + 1) ** k for k in range(dim)] for r in res]),
                              persistent=False)
         self.register_buffer("primes", torch.tensor(self.PRIMES[:dim]), persistent=False)
+        # the step from a cell's lower corner to its corner c on the dense levels
+        corners = torch.tensor(list(itertools.product((0, 1), repeat=dim)))  # (2^dim, dim), c_0 slowest
+        self.register_buffer("corner_step", self.stride[:self.n_dense] @ corners.T, persistent=False)
         # [2] initialises the table uniformly in +-1e-4: the encoding starts near zero
-        self.table = nn.Parameter(torch.empty(sum(sizes), features).uniform_(-1e-4, 1e-4))
+        # The table is stored as F planes of rows (F, rows): gathering along a plane
+        # and adding gradients back into it is several times faster on a CPU than
+        # moving rows of F numbers (measured: 26 against 120 ms a step for the scatter).
+        self.table = nn.Parameter(torch.empty(features, sum(sizes)).uniform_(-1e-4, 1e-4))
 
     @property
     def out_dim(self):
         return self.levels * self.features
 
-    def forward(self, x):
-        """x: (N, dim) in [-1, 1] (clamped) -> features (N, levels * features)."""
-        # position in grid units, per level: (N, L, dim)
-        p = (x.clamp(-1, 1)[:, None, :] + 1) / 2 * self.res[None, :, None]
+    def forward(self, x, jacobian=False):
+        """x: (N, dim) in [-1, 1] (clamped) -> features (N, levels * features), and with
+        jacobian=True also their derivatives d features / dx, (dim, N, levels * features).
+        Arrays below are laid out (level, ..., point): each level's numbers lie together,
+        and every operation runs along long contiguous rows of points."""
+        # position in grid units per level and axis, (L, dim, N)
+        p = (x.T.clamp(-1, 1) + 1) / 2 * self.res[:, None, None]
         # the cell's lower corner: floor(p), but x = 1 exactly stays in the last cell
-        lower = torch.minimum(p.detach().floor(), self.res[None, :, None] - 1.0)
+        lower = torch.minimum(p.detach().floor(), self.res[:, None, None] - 1.0)
         t = p - lower  # position inside the cell, in [0, 1]
+        dt = (self.res[:, None, None] / 2).expand_as(t)  # dt/dx
         if self.smoothstep:
-            t = t * t * (3 - 2 * t)
-        lower = lower.long()
-        # Corner c of the cell has coordinate lower_k + c_k on axis k (c_k = 0 or 1).
-        # Its interpolation weight and its table row are built axis by axis:
-        #   weight = prod_k (1 - t_k  or  t_k)
-        #   dense  = sum_k (lower_k + c_k) * stride_k
-        #   hash   = xor_k (lower_k + c_k) * prime_k
-        coord = torch.stack([lower, lower + 1], -1)                        # (N, L, dim, 2)
-        weight = outer_product(torch.stack([1 - t, t], -1), torch.mul)     # (N, L, 2^dim)
-        index = self.corner_index(coord)
-        corners = self.table.index_select(0, index.flatten()).view(*index.shape, -1)
-        return (weight[..., None] * corners).sum(2).flatten(1)           # (N, L * F)
+            t, dt = t * t * (3 - 2 * t), dt * 6 * t * (1 - t)
+        index = self.corner_index(lower.long())                                   # (L, 2^dim, N)
+        values = self.table.index_select(1, index.flatten()).view(-1, *index.shape)  # (F, L, 2^dim, N)
+        # Interpolate one axis at a time: the lerp along axis k pairs the corners that
+        # differ in c_k only (the corner axis holds c_k, c_k+1, ... with c_k slowest)
+        # and halves their number; after dim lerps one value is left. The derivative
+        # along axis k is the difference in that lerp times dt_k/dx, carried through the
+        # later lerps, which are linear.
+        slopes = []
+        for k in range(self.dim):
+            a, b = values.unflatten(2, (2, -1)).unbind(2)                # c_k = 0 and 1
+            tk = t[:, k, None]                                           # (L, 1, N)
+            slopes = [torch.lerp(*s.unflatten(2, (2, -1)).unbind(2), tk) for s in slopes]
+            if jacobian:
+                slopes.append((b - a) * dt[:, k, None])
+            values = torch.lerp(a, b, tk)
+        features = values[:, :, 0].permute(2, 1, 0).flatten(1)              # (N, L * F)
+        if not jacobian:
+            return features
+        return features, torch.stack(slopes)[:, :, :, 0].permute(0, 3, 2, 1).flatten(2)  # (dim, N, L * F)
 
-    def corner_index(self, coord):
-        """Table row of every cell corner, (N, L, 2^dim): dense levels (a prefix,
-        since resolution grows with the level) index vertices by their position,
-        the others by the hash. Products stay below 2^49 in int64 (coordinates
-        <= 2^16), so their low 32 bits are the uint32 products of tiny-cuda-nn; T is a power of two, so
-        'mod T' only reads those low bits."""
+    def corner_index(self, lower):
+        """Table row of every corner of the cells with lower corners `lower` (L, dim, N),
+        as (L, 2^dim, N), c_0 slowest. Corner c has coordinate lower_k + c_k on axis k.
+        Dense levels (a prefix, since resolution grows with the level) store vertex i at
+        sum_k i_k * stride_k: linear, so corner c lies a fixed step sum_k c_k * stride_k
+        from the lower corner. Hashed levels store it at xor_k i_k * prime_k mod T; xor
+        does not distribute over +, so every corner is hashed. The products stay below
+        2^49 in int64 (coordinates <= 2^16), so their low 32 bits are the uint32 products
+        of tiny-cuda-nn; T is a power of two, so 'mod T' keeps the low log2(T) bits."""
         d = self.n_dense
-        dense = outer_product(coord[:, :d] * self.stride[:d, :, None], torch.add)
-        hashed = outer_product(coord[:, d:] * self.primes[:, None], torch.bitwise_xor)
-        return torch.cat([dense, hashed % self.table_size], 1) + self.offset[:, None]
+        base = (lower[:d] * self.stride[:d, :, None]).sum(1) + self.offset[:d, None]  # (d, N)
+        dense = base[:, None, :] + self.corner_step[:, :, None]
+        coord = torch.stack([lower[d:], lower[d:] + 1], 2)                # (L - d, dim, 2, N)
+        hashed = outer_product(coord * self.primes[:, None, None], torch.bitwise_xor)
+        hashed.bitwise_and_(self.table_size - 1).add_(self.offset[d:, None, None])
+        return torch.cat([dense, hashed])
 
 
 def outer_product(parts, op):
-    """Combine per-axis choices into per-corner values: parts (N, L, dim, 2) holds,
-    for each axis k, the value of choosing c_k = 0 or 1; the result (N, L, 2^dim)
-    is op(part_0[c_0], part_1[c_1], ...) for every corner c (c_0 the slowest)."""
-    out = parts[:, :, 0]
-    for k in range(1, parts.shape[2]):  # dim - 1 <= 2 steps, each doubles the corners
-        out = op(out[..., :, None], parts[:, :, k, None, :]).flatten(2)
+    """Combine per-axis choices into per-corner values: parts (L, dim, 2, N) holds, for
+    each axis k, the value of choosing c_k = 0 or 1; the result (L, 2^dim, N) is
+    op(part_0[c_0], part_1[c_1], ...) for every corner c (c_0 the slowest)."""
+    out = parts[:, 0]
+    for k in range(1, parts.shape[1]):  # each step doubles the corners
+        out = op(out[:, :, None], parts[:, k, None]).flatten(1, 2)
     return out
 
 
@@ -425,28 +452,60 @@ class SDFField(nn.Module):
         nn.init.normal_(self.out.weight, math.sqrt(math.pi / self.out.in_features), 1e-4)
         nn.init.constant_(self.out.bias, -radius)
 
-    def forward(self, x, x_encoding=None):
-        """f at x, shape (N,). The hash grid is queried at x_encoding (default x):
-        stochastic preconditioning passes a noisy copy of x there."""
-        inp = torch.cat([x, self.encoding(x if x_encoding is None else x_encoding)], -1)
-        h = inp
+    def forward(self, x, noisy=None, gradient=False):
+        """f at x, shape (N,). noisy = (q, dq/dx) queries the hash grid at q instead of x
+        (stochastic preconditioning, below); dq/dx (N, dim) is +1, or -1 where q was
+        mirrored at a wall. gradient=True also returns grad_x f, (N, dim).
+
+        grad f comes from the chain rule written out: f depends on x directly and
+        through the encoding, so grad f = df/dx + (d enc/dx)^T df/d enc, with df/d input
+        from the MLP's backward pass by hand and d enc/dx from the encoding. These are
+        ordinary operations, so the losses that depend on grad f need only first
+        derivatives of them; autograd's create_graph=True would instead differentiate
+        its own backward pass, which costs more."""
+        q, dq = (x, None) if noisy is None else noisy
+        if not gradient:
+            return self.mlp(torch.cat([x, self.encoding(q)], -1))
+        enc, d_enc = self.encoding(q, jacobian=True)                    # d_enc: (dim, N, E)
+        if dq is not None:
+            d_enc = d_enc * dq.T[:, :, None]
+        f, df = self.mlp(torch.cat([x, enc], -1), backward=True)        # df: (N, dim + E)
+        return f, df[:, :self.dim] + (d_enc * df[:, self.dim:]).sum(-1).T
+
+    def mlp(self, inp, backward=False):
+        """The MLP on its input (N, width); with backward=True also df/d input, by
+        backpropagation: delta = df/dh goes back through h' = act(W h + b) as
+        delta <- (delta * act'(W h + b)) W."""
+        h, pre = inp, []
         for l, layer in enumerate(self.hidden):
             if l + 1 == self.skip:
                 h = torch.cat([h, inp], -1) / math.sqrt(2)
-            h = self.act(layer(h))
-        return self.out(h).squeeze(-1)
+            pre.append(layer(h))
+            h = self.act(pre[-1])
+        f = self.out(h).squeeze(-1)
+        if not backward:
+            return f
+        delta, d_skip = self.out.weight.expand(len(inp), -1), 0
+        for l in reversed(range(len(self.hidden))):
+            delta = (delta * self.act_slope(pre[l])) @ self.hidden[l].weight
+            if l + 1 == self.skip:  # the layer's input was concat(h, inp) / sqrt(2)
+                delta, d_skip = delta[:, :-inp.shape[1]] / math.sqrt(2), delta[:, -inp.shape[1]:] / math.sqrt(2)
+        return f, delta + d_skip
+
+    def act_slope(self, z):
+        """act'(z): a step for ReLU, the logistic function for Softplus(beta). (PyTorch's
+        Softplus turns into the identity past beta * z = 20, where the logistic function is
+        1 - 2e-9: the two slopes agree to that.)"""
+        if isinstance(self.act, nn.ReLU):
+            return (z > 0).to(z.dtype)
+        return torch.sigmoid(self.act.beta * z)
 
 
 def field_and_gradient(field, x, alpha=0.0):
     """f(x) and grad_x f, with the hash grid queried at a noisy copy of x when alpha > 0
-    (stochastic preconditioning, below). The copy must be made from the x that autograd
-    tracks: then the noise is a shift, and grad f is the gradient at the clean point
-    through both paths, x itself and the encoding. create_graph=True lets the losses
-    back-propagate through grad f, which needs second derivatives of the whole field."""
-    x = x.detach().requires_grad_(True)
-    f = field(x, noisy_query(x, alpha) if alpha > 0 else None)
-    (grad,) = torch.autograd.grad(f.sum(), x, create_graph=True)
-    return f, grad
+    (stochastic preconditioning, below). The noise is a shift of the query, so grad f
+    is the gradient at the clean point through both paths, x itself and the encoding."""
+    return field(x, noisy_query(x, alpha) if alpha > 0 else None, gradient=True)
 
 
 # ----------------------------------------------------------------------------
@@ -522,14 +581,15 @@ def sp_alpha(step, s: Settings):
 
 def reflect_into_box(x):
     """Fold coordinates back into [-1, 1] like a mirror at the walls (a triangle
-    wave of period 4), so noisy queries stay where the grid is defined."""
+    wave of period 4), so noisy queries stay where the grid is defined. Returns the
+    folded coordinates and their slope, -1 where the mirror turned the direction."""
     y = torch.remainder(x + 1, 4)
-    return torch.where(y > 2, 4 - y, y) - 1
+    mirrored = y > 2
+    return torch.where(mirrored, 4 - y, y) - 1, 1 - 2 * mirrored.to(x.dtype)
 
 
 def noisy_query(x, alpha):
-    """x + alpha * diagonal * N(0, I), reflected into the box. Autograd sees it as
-    a shift of x, so grad f is still taken with respect to the clean point."""
+    """x + alpha * diagonal * N(0, I), reflected into the box, and its slope dq/dx."""
     return reflect_into_box(x + alpha * DIAGONAL * torch.randn_like(x))
 
 
@@ -556,32 +616,45 @@ def train(cloud: PointCloud, s: Settings, progress=True):
     field = SDFField(s).to(device)
     points = torch.from_numpy(cloud.points).to(device)
     normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
-    mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
-    # [2]: beta2 = 0.99 and a tiny eps, so rarely-touched table entries still move.
-    # fused: one pass over the table's 12M numbers instead of a dozen (6x faster on a CPU).
-    opt = torch.optim.Adam([dict(params=[field.encoding.table], lr=s.lr_table),
-                            dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
-                           fused=device.type in ("cpu", "cuda"))
+    opt = make_optimizer(field, s)
     log, start = [], time.perf_counter()
     # disable=None: a bar on a terminal, none in a log file
     bar = tqdm(range(s.iters), disable=None if progress else True, desc="training", unit="step")
     for step in bar:
-        pick = torch.randint(len(points), (s.batch,), device=device)
-        off = torch.rand(s.batch, 3, device=device) * 2 - 1  # uniform in [-1, 1]^3
-        x = torch.cat([points[pick], off])
         alpha = sp_alpha(step, s)
-        f, grad = field_and_gradient(field, x, alpha)
-        terms = loss_terms(s, f, grad, None if normals is None else normals[pick], s.batch)
-        total = sum(terms.values())
-        opt.zero_grad(set_to_none=True)
-        total.backward()
-        torch.nn.utils.clip_grad_norm_(field.parameters(), 1.0)  # as the official SP code
-        opt.step()
+        terms = training_step(field, opt, points, normals, s, alpha)
         log.append(dict(step=step, seconds=time.perf_counter() - start, alpha=alpha,
-                        total=total.item(), **{k: v.item() for k, v in terms.items()}))
+                        total=sum(terms.values()), **terms))
         if step % 10 == 0 or step == s.iters - 1:
             bar.set_postfix(loss=f"{log[-1]['total']:.3g}", alpha=f"{alpha:.3g}")
     return field, log
+
+
+def make_optimizer(field, s: Settings):
+    """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still
+    move; the table and the MLP have their own learning rates. fused: one pass over
+    the table's 12M numbers instead of a dozen (6x faster on a CPU)."""
+    device = field.encoding.table.device
+    mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
+    return torch.optim.Adam([dict(params=[field.encoding.table], lr=s.lr_table),
+                             dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
+                            fused=device.type in ("cpu", "cuda"))
+
+
+def training_step(field, opt, points, normals, s: Settings, alpha):
+    """One step of Adam on the loss (6) or (10), on a fresh batch: s.batch surface
+    points drawn from the cloud and as many off-surface points uniform in the box.
+    Returns the weighted loss terms as numbers."""
+    pick = torch.randint(len(points), (s.batch,), device=points.device)
+    off = torch.rand(s.batch, 3, device=points.device) * 2 - 1
+    x = torch.cat([points[pick], off])
+    f, grad = field_and_gradient(field, x, alpha)
+    terms = loss_terms(s, f, grad, None if normals is None else normals[pick], s.batch)
+    opt.zero_grad(set_to_none=True)
+    sum(terms.values()).backward()
+    torch.nn.utils.clip_grad_norm_(field.parameters(), 1.0)  # as the official SP code
+    opt.step()
+    return {name: term.item() for name, term in terms.items()}
 
 
 # ----------------------------------------------------------------------------
@@ -589,20 +662,50 @@ def train(cloud: PointCloud, s: Settings, progress=True):
 
 
 @torch.no_grad()
-def evaluate_grid(field, resolution, chunk=2 ** 14):
-    """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z].
-    Points are made and evaluated a chunk at a time, so memory stays bounded; small
-    chunks keep the encoding's (chunk, 16, 8) index arrays in cache (1.5x faster
-    than 2^16 points a chunk here)."""
+def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
+    """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z], for
+    marching cubes, which needs only the signs away from the surface.
+
+    The zero set is a thin shell, so f is computed point by point only near it. The
+    grid is cut into blocks of block^3 cells, and f is first computed at the blocks'
+    corners. Every point of a block is within half its diagonal of a corner; so if
+    |grad f| <= L, a block whose corners all have one sign and |f| > L * (half its
+    diagonal) holds no zero of f: its points take the value of their nearest corner,
+    which has the right sign. The eikonal loss (4) keeps |grad f| near
+    1; L = lipschitz, and 0 computes every point. Chunks of 2^14 points keep the
+    encoding's index arrays in cache (1.5x faster than 2^16 here)."""
     device = next(field.parameters()).device
-    axis = torch.linspace(-1, 1, resolution, device=device)
-    values = np.empty(resolution ** 3, dtype=np.float32)
-    for start in range(0, resolution ** 3, chunk):
-        i = torch.arange(start, min(start + chunk, resolution ** 3), device=device)
-        x = torch.stack([axis[i // resolution ** 2], axis[i // resolution % resolution],
-                         axis[i % resolution]], -1)
-        values[start:start + len(i)] = field(x).float().cpu().numpy()
-    return values.reshape(resolution, resolution, resolution)
+    n, b, h = resolution, block, 2 / (resolution - 1)
+
+    def f_at(index):  # f at grid points given by their integer coordinates (P, 3)
+        return torch.cat([field(index[i:i + chunk].float() * h - 1) for i in range(0, len(index), chunk)])
+
+    i = torch.arange(n, device=device)
+    if lipschitz > 0:
+        m = (n - 2) // b + 2  # block corners per axis, at 0, b, ..., (m - 1) b >= n - 1
+        corner = torch.arange(m, device=device) * b
+        coarse = f_at(torch.cartesian_prod(corner, corner, corner)).view(m, m, m)
+        corners = torch.stack([coarse[u:m - 1 + u, v:m - 1 + v, w:m - 1 + w]
+                               for u, v, w in itertools.product((0, 1), repeat=3)])
+        near_zero = corners.abs().amin(0) <= lipschitz * math.sqrt(3) / 2 * b * h
+        flagged = near_zero | ((corners > 0).any(0) & (corners <= 0).any(0))  # (m-1)^3 blocks
+        near = torch.div(i + b // 2, b, rounding_mode="floor")  # the nearest corner, per axis
+        values = coarse[near[:, None, None], near[None, :, None], near[None, None, :]]
+        # along an axis, grid point i lies in blocks (i - 1) // b and i // b (the same one
+        # unless i is on a block's face)
+        lo, hi = ((i - 1).clamp(min=0) // b).clamp(max=m - 2), (i // b).clamp(max=m - 2)
+        exact = torch.zeros(n, n, n, dtype=torch.bool, device=device)
+        for u, v, w in itertools.product((lo, hi), repeat=3):
+            exact |= flagged[u[:, None, None], v[None, :, None], w[None, None, :]]
+    else:
+        values = torch.empty(n, n, n, device=device)
+        exact = torch.ones(n, n, n, dtype=torch.bool, device=device)
+    for start in range(0, n, 16):  # a slab of x at a time: the index list stays small
+        index = exact[start:start + 16].nonzero()
+        index[:, 0] += start
+        if len(index):
+            values[index.unbind(1)] = f_at(index)
+    return values.cpu().numpy()
 
 
 @torch.no_grad()
@@ -1164,7 +1267,7 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
     print(f"trained {s.iters} steps in {seconds:.1f} s ({1000 * seconds / s.iters:.0f} ms/step), "
         f"final loss {log[-1]['total']:.4g}")
     t0 = time.perf_counter()
-    mesh = extract_mesh(evaluate_grid(field, s.resolution), cloud)
+    mesh = extract_mesh(evaluate_grid(field, s.resolution, s.lipschitz), cloud)
     print(f"meshed at {s.resolution}^3 in {time.perf_counter() - t0:.1f} s: "
         f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
     out = Path(out)

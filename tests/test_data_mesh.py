@@ -76,12 +76,50 @@ def test_grid_evaluation_matches_pointwise_evaluation():
     field = sp_sdf.SDFField(s)
     with torch.no_grad():
         field.encoding.table.normal_()
-    grid = sp_sdf.evaluate_grid(field, 9, chunk=100)  # chunks that do not divide 9^3
+    grid = sp_sdf.evaluate_grid(field, 9, lipschitz=0, chunk=100)  # chunks that do not divide 9^3
     axis = torch.linspace(-1, 1, 9)
     i, j, k = 2, 7, 4
     with torch.no_grad():
         want = field(torch.tensor([[axis[i], axis[j], axis[k]]])).item()
     assert grid[i, j, k] == pytest.approx(want, abs=1e-6)
+
+
+class AnalyticField(torch.nn.Module):
+    """An exact SDF as a module (evaluate_grid finds the device from its parameters)."""
+
+    def __init__(self, sdf):
+        super().__init__()
+        self.sdf, self.unused = sdf, torch.nn.Parameter(torch.zeros(()))
+
+    def forward(self, x):
+        return self.sdf(x)
+
+
+def sphere_and_speck(x):
+    """A sphere of radius 0.5 and, far from it, a speck of radius 0.03: smaller than
+    the blocks of evaluate_grid, which must still find it."""
+    a = (x - torch.tensor([-0.2, 0.1, 0.0])).norm(dim=-1) - 0.5
+    b = (x - torch.tensor([0.7, -0.6, 0.55])).norm(dim=-1) - 0.03
+    return torch.minimum(a, b)
+
+
+@pytest.mark.parametrize("n", [64, 101])
+def test_grid_evaluated_near_the_surface_only_gives_the_same_mesh(n):
+    field = AnalyticField(sphere_and_speck)
+    band, full = sp_sdf.evaluate_grid(field, n), sp_sdf.evaluate_grid(field, n, lipschitz=0)
+    axis = np.linspace(-1, 1, n)
+    grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1)
+    exact = sphere_and_speck(torch.from_numpy(grid)).numpy()
+    assert np.allclose(full, exact, atol=1e-6)  # the whole grid, point by point
+    clear = np.abs(exact) > 1e-6  # (some grid points lie on the sphere: f = 0 up to rounding)
+    assert ((band > 0) == (exact > 0))[clear].all()  # the right sign everywhere
+    near = np.abs(exact) < np.sqrt(3) / 2 * 4 * 2 / (n - 1)  # half a block's diagonal
+    assert np.array_equal(band[near], full[near])  # and exact values near the surface
+    assert (band != full).mean() > 0.5  # most of the grid was not computed point by point
+    cloud = sp_sdf.PointCloud(np.zeros((1, 3), np.float32), None, np.zeros(3), 1.0)
+    a, b = sp_sdf.extract_mesh(band, cloud), sp_sdf.extract_mesh(full, cloud)
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+    assert sp_sdf.components(a) == 2  # the speck is there
 
 
 FAST = ["--iters", "100", "--batch", "1500", "--levels", "6", "--log2-table", "14",

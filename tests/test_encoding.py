@@ -29,10 +29,8 @@ def corner_rows(enc, level, cells):
     obtained through the encoding's own lookup path (points at cell centres)."""
     res = enc.res[level].item()
     x = (cells.double() + 0.5) / res * 2 - 1
-    p = (x[:, None, :] + 1) / 2 * enc.res[None, :, None]
-    lower = p.floor().long()
-    coord = torch.stack([lower, lower + 1], -1)
-    return enc.corner_index(coord)[:, level]
+    p = (x.T + 1) / 2 * enc.res[:, None, None]  # (levels, 3, points)
+    return enc.corner_index(p.floor().long())[level].T
 
 
 def test_dense_levels_are_collision_free_and_hashed_levels_match_uint32_hash():
@@ -65,7 +63,7 @@ def test_dense_levels_are_collision_free_and_hashed_levels_match_uint32_hash():
     # the levels occupy consecutive, disjoint blocks of the table
     for (a, na), (b, _) in zip(sizes, sizes[1:]):
         assert b == a + na
-    assert sizes[-1][0] + sizes[-1][1] == enc.table.shape[0]
+    assert sizes[-1][0] + sizes[-1][1] == enc.table.shape[1]
 
 
 def test_forward_matches_a_per_point_reference_on_hashed_levels():
@@ -91,7 +89,7 @@ def test_forward_matches_a_per_point_reference_on_hashed_levels():
                 i, j, k = (l + c for l, c in zip(lower, corner))
                 row = i + j * (r + 1) + k * (r + 1) ** 2 if dense else tcnn_hash(i, j, k, T)
                 w = math.prod(f if c else 1 - f for f, c in zip(frac, corner))
-                want[n, level] += w * table[start + row]
+                want[n, level] += w * table[:, start + row]
         start += (r + 1) ** 3 if dense else T
     assert torch.allclose(enc(x).view(30, enc.levels, 2), want, atol=1e-12)
 
@@ -109,7 +107,7 @@ def test_a_linear_table_is_reproduced_exactly():
             r = enc.res[level].item()
             for i, j, k in itertools.product(range(r + 1), repeat=3):
                 pos = torch.tensor([i, j, k], dtype=torch.float64) / r * 2 - 1
-                enc.table[start + i + j * (r + 1) + k * (r + 1) ** 2] = a @ pos + b
+                enc.table[:, start + i + j * (r + 1) + k * (r + 1) ** 2] = a @ pos + b
             start += (r + 1) ** 3
     x = torch.rand(500, 3, dtype=torch.float64) * 2 - 1
     x[0] = 1.0  # the far corner of the box
@@ -147,7 +145,7 @@ def test_encoding_in_2d():
         for level in range(3):
             r = enc.res[level].item()
             for i, j in itertools.product(range(r + 1), repeat=2):
-                enc.table[start + i + j * (r + 1)] = 2 * (i / r * 2 - 1) - (j / r * 2 - 1) + 0.5
+                enc.table[:, start + i + j * (r + 1)] = 2 * (i / r * 2 - 1) - (j / r * 2 - 1) + 0.5
             start += (r + 1) ** 2
     x = torch.rand(100, 2, dtype=torch.float64) * 2 - 1
     assert torch.allclose(enc(x), (2 * x[:, 0] - x[:, 1] + 0.5)[:, None].expand(-1, 3), atol=1e-12)
@@ -159,7 +157,7 @@ def test_gradient_is_not_zero_on_grid_vertices():
     with torch.no_grad():
         r = 4
         for i, j, k in itertools.product(range(r + 1), repeat=3):
-            enc.table[i + j * (r + 1) + k * (r + 1) ** 2] = float(i)  # f = i, df/dx = r / 2
+            enc.table[:, i + j * (r + 1) + k * (r + 1) ** 2] = float(i)  # f = i, df/dx = r / 2
     x = torch.tensor([[0.5, 0.0, -0.5]], dtype=torch.float64, requires_grad=True)  # on vertices
     (g,) = torch.autograd.grad(enc(x).sum(), x)
     assert torch.allclose(g, torch.tensor([[2.0, 0.0, 0.0]], dtype=torch.float64))
@@ -239,3 +237,74 @@ def test_initial_field_is_a_sphere_sdf(radius, activation):
     assert (zero - radius).abs().max() < 0.3 and (zero - radius).abs().mean() < 0.12
     slope = (f[:, -1] - f[:, 48]) / (r[-1] - r[48])
     assert 0.7 < slope.mean() < 1.2
+
+
+@pytest.mark.parametrize("smoothstep", [False, True])
+def test_encoding_jacobian_matches_autograd(smoothstep):
+    torch.manual_seed(0)
+    enc = sp_sdf.HashEncoding(3, smoothstep=smoothstep, **SMALL).double()
+    with torch.no_grad():
+        enc.table.normal_()
+    x = torch.rand(12, 3, dtype=torch.float64) * 1.8 - 0.9
+    features, jac = enc(x, jacobian=True)
+    full = torch.autograd.functional.jacobian(enc, x)  # (N, E, N, 3): each point's block
+    want = torch.stack([full[n, :, n, :] for n in range(len(x))]).permute(2, 0, 1)
+    assert torch.allclose(features, enc(x)) and jac.shape == (3, 12, enc.out_dim)
+    assert torch.allclose(jac, want, atol=1e-10)
+
+
+def perturbed_field(**kw):
+    field = sp_sdf.SDFField(small_settings(**kw)).double()
+    with torch.no_grad():  # geometric init zeroes the encoding's weights: undo that
+        field.encoding.table.normal_()
+        for p in field.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    return field
+
+
+def autograd_gradient(field, x, alpha, seed, create_graph=False):
+    """f and grad f the plain way: the field's forward pass, then autograd; the noisy
+    query is made from the x that autograd tracks, so the mirror's slope is included."""
+    torch.manual_seed(seed)
+    x = x.clone().requires_grad_()
+    query = sp_sdf.noisy_query(x, alpha)[0] if alpha > 0 else x
+    f = field(x, (query, None))
+    (grad,) = torch.autograd.grad(f.sum(), x, create_graph=create_graph)
+    return f, grad
+
+
+@pytest.mark.parametrize("activation,skip,smoothstep,alpha", [
+    ("softplus", 0, False, 0.0), ("softplus", 0, False, 0.3), ("softplus", 2, True, 0.3),
+    ("relu", 0, False, 0.3), ("relu", 3, False, 0.0)])
+def test_field_gradient_matches_autograd(activation, skip, smoothstep, alpha):
+    """grad f from the chain rule written out (the MLP's backward pass by hand and the
+    encoding's Jacobian) against autograd; alpha = 0.3 mirrors many noisy queries."""
+    torch.manual_seed(0)
+    field = perturbed_field(activation=activation, layers=3, skip=skip, smoothstep=smoothstep)
+    x = torch.rand(40, 3, dtype=torch.float64) * 1.9 - 0.95
+    torch.manual_seed(1)
+    f, grad = sp_sdf.field_and_gradient(field, x, alpha)
+    f_want, grad_want = autograd_gradient(field, x, alpha, seed=1)
+    assert torch.allclose(f, f_want, atol=1e-12)
+    # 1e-7: Softplus's slope is the logistic function here, and 1 in PyTorch past beta z = 20
+    assert torch.allclose(grad, grad_want, atol=1e-7)
+    assert grad.abs().max() > 1  # a real test: the perturbed field is far from flat
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.3])
+def test_loss_gradient_matches_double_backward(alpha):
+    """What training uses: d loss / d parameters through grad f, against autograd's
+    create_graph=True double backward of the plain forward pass."""
+    torch.manual_seed(0)
+    field = perturbed_field(layers=3, skip=2)
+    s = sp_sdf.Settings()
+    x = torch.rand(30, 3, dtype=torch.float64) * 1.9 - 0.95
+    normals = torch.nn.functional.normalize(torch.randn(15, 3, dtype=torch.float64), dim=1)
+    params = list(field.parameters())
+    torch.manual_seed(1)
+    ours = sum(sp_sdf.loss_terms(s, *sp_sdf.field_and_gradient(field, x, alpha), normals, 15).values())
+    want = sum(sp_sdf.loss_terms(s, *autograd_gradient(field, x, alpha, 1, create_graph=True),
+                                 normals, 15).values())
+    assert ours.item() == pytest.approx(want.item(), rel=1e-9)
+    for a, b in zip(torch.autograd.grad(ours, params), torch.autograd.grad(want, params)):
+        assert torch.allclose(a, b, rtol=1e-6, atol=1e-7 * b.abs().max())

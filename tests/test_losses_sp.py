@@ -116,12 +116,22 @@ def test_reflection_keeps_noisy_points_in_the_box():
     x = torch.tensor([0.3, 1.2, -1.3, 3.5, -2.5, 1.0, -1.0, 5.0, -7.3, 11.1])
     want = torch.tensor([mirror(v) for v in x.tolist()])
     assert torch.allclose(want[:5], torch.tensor([0.3, 0.8, -0.7, -0.5, 0.5]), atol=1e-6)
-    assert torch.allclose(sp_sdf.reflect_into_box(x), want, atol=1e-5)
+    assert torch.allclose(sp_sdf.reflect_into_box(x)[0], want, atol=1e-5)
     torch.manual_seed(0)
     pts = torch.rand(20000, 3) * 2 - 1
-    noisy = sp_sdf.noisy_query(pts, 0.5)  # std 0.95: many points leave the box
+    noisy, _ = sp_sdf.noisy_query(pts, 0.5)  # std 0.95: many points leave the box
     assert noisy.min() >= -1 and noisy.max() <= 1
     # the noise has the requested standard deviation where no reflection happened
     inner = (pts.abs() < 0.2).all(1)
-    small = sp_sdf.noisy_query(pts[inner], 0.02) - pts[inner]
+    small = sp_sdf.noisy_query(pts[inner], 0.02)[0] - pts[inner]
     assert small.std().item() == pytest.approx(0.02 * 1.9, rel=0.05)
+
+
+def test_reflection_slope_is_the_derivative_of_the_fold():
+    x = torch.linspace(-7.9, 7.9, 2001, dtype=torch.float64)
+    x = x[(torch.remainder(x + 1, 2) - 1).abs() < 0.99]  # away from the folds at odd integers
+    y, slope = sp_sdf.reflect_into_box(x)
+    eps = 1e-6
+    fd = (sp_sdf.reflect_into_box(x + eps)[0] - sp_sdf.reflect_into_box(x - eps)[0]) / (2 * eps)
+    assert torch.allclose(slope, fd, atol=1e-6)
+    assert (slope == -1).any() and (slope == 1).any()

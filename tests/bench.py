@@ -1,0 +1,212 @@
+"""Speed benchmark of sp_sdf.py (not a test: pytest does not collect it).
+
+    python tests/bench.py            # about 3 minutes on a 2-core CPU
+
+1. The training step of the default model (10k surface + 10k off-surface points,
+   SP on, siren loss), against a straightforward implementation of the same model
+   written below the way most tutorials write it: a Python loop over the levels,
+   one table lookup per level, corner weights as a product of per-axis factors,
+   and grad f by autograd with create_graph=True (so the losses need a double
+   backward). Both start from the same weights and see the same batches; the
+   script checks that they compute the same loss and gradient, then alternates
+   them and prints the median ms/step of each and the ratio.
+2. Evaluating the field on a 128^3 and a 256^3 grid.
+3. Peak resident memory of meshing at 512^3, and the time from launching
+   `python sp_sdf.py cloud.xyz` with a 100k-point cloud to its first training step,
+   each in a fresh process.
+"""
+import itertools
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import sp_sdf  # noqa: E402
+
+
+class StraightforwardField(nn.Module):
+    """The model of sp_sdf.SDFField, written plainly: one lookup per level in a loop."""
+
+    def __init__(self, ours: sp_sdf.SDFField):
+        super().__init__()
+        enc = ours.encoding
+        self.res, self.table_size = enc.res.tolist(), enc.table_size
+        # one table per level, holding the same numbers as our single table
+        sizes = [min((r + 1) ** 3, enc.table_size) for r in self.res]
+        self.tables = nn.ParameterList(nn.Parameter(t.detach().T.clone())
+                                       for t in enc.table.split(sizes, 1))
+        self.hidden = nn.ModuleList(nn.Linear(l.in_features, l.out_features) for l in ours.hidden)
+        self.out = nn.Linear(ours.out.in_features, 1)
+        self.skip = ours.skip
+        self.load_state_dict({k: v for k, v in ours.state_dict().items() if not k.startswith("encoding")},
+                             strict=False)
+        self.corners = torch.tensor(list(itertools.product([0, 1], repeat=3)))  # (8, 3)
+
+    def encode(self, x):
+        features = []
+        for res, table in zip(self.res, self.tables):
+            p = (x + 1) / 2 * res
+            lower = torch.clamp(torch.floor(p.detach()), max=res - 1)
+            t = p - lower
+            corner = lower.long()[:, None, :] + self.corners  # (N, 8, 3)
+            if (res + 1) ** 3 <= self.table_size:
+                index = corner[..., 0] + corner[..., 1] * (res + 1) + corner[..., 2] * (res + 1) ** 2
+            else:
+                index = (corner[..., 0] ^ corner[..., 1] * 2654435761 ^ corner[..., 2] * 805459861) \
+                    % self.table_size
+            weight = torch.ones(len(x), 8)
+            for k in range(3):
+                weight = weight * torch.where(self.corners[:, k] == 1, t[:, None, k], 1 - t[:, None, k])
+            features.append((weight[..., None] * table[index]).sum(1))
+        return torch.cat(features, -1)
+
+    def forward(self, x, x_encoding):
+        inp = torch.cat([x, self.encode(x_encoding)], -1)
+        h = inp
+        for l, layer in enumerate(self.hidden):
+            if l + 1 == self.skip:
+                h = torch.cat([h, inp], -1) / math.sqrt(2)
+            h = nn.functional.softplus(layer(h), beta=100)
+        return self.out(h).squeeze(-1)
+
+
+def straightforward_step(field, opt, points, normals, s, alpha):
+    """The same step as sp_sdf.training_step, with grad f from autograd."""
+    pick = torch.randint(len(points), (s.batch,))
+    x = torch.cat([points[pick], torch.rand(s.batch, 3) * 2 - 1]).requires_grad_(True)
+    query, _ = sp_sdf.noisy_query(x, alpha)
+    f = field(x, query)
+    (grad,) = torch.autograd.grad(f.sum(), x, create_graph=True)
+    terms = sp_sdf.loss_terms(s, f, grad, normals[pick], s.batch)
+    opt.zero_grad(set_to_none=True)
+    sum(terms.values()).backward()
+    torch.nn.utils.clip_grad_norm_(field.parameters(), 1.0)
+    opt.step()
+    return {name: term.item() for name, term in terms.items()}
+
+
+def check_same_step(s, points, normals, alpha):
+    """One step of each from the same weights and batch: same loss, same table update."""
+    torch.manual_seed(0)
+    ours = sp_sdf.SDFField(s)
+    with torch.no_grad():  # geometric init zeroes the encoding's weights: give it a part
+        for layer in ours.hidden:
+            layer.weight.add_(0.01 * torch.randn_like(layer.weight))
+        ours.encoding.table.normal_(0, 0.01)
+    ref = StraightforwardField(ours)
+    results = []
+    for field, step in ((ours, sp_sdf.training_step), (ref, straightforward_step)):
+        opt = torch.optim.SGD(field.parameters(), lr=1.0)  # lr = 1: the step is the clipped gradient
+        before = [p.detach().clone() for p in field.parameters()]
+        torch.manual_seed(1)
+        terms = step(field, opt, points, normals, s, alpha)
+        delta = [b - p.detach() for b, p in zip(before, field.parameters())]
+        results.append((terms, delta))
+    (t1, g1), (t2, g2) = results
+    # our table is one (F, rows) tensor, the other's one (rows, F) tensor per level
+    n = len(ref.tables)
+    g1 = torch.cat([g1[0].flatten()] + [g.flatten() for g in g1[1:]])
+    g2 = torch.cat([torch.cat([g.T for g in g2[:n]], 1).flatten()] + [g.flatten() for g in g2[n:]])
+    assert all(math.isclose(t1[k], t2[k], rel_tol=1e-4) for k in t1), (t1, t2)
+    assert (g1 - g2).abs().max() < 1e-4 * g2.abs().max(), (g1 - g2).abs().max()
+    print(f"same loss and gradient from both implementations (loss {sum(t1.values()):.6g})")
+
+
+def time_steps(step, field, opt, points, normals, s, alpha, n):
+    t0 = time.perf_counter()
+    for _ in range(n):
+        step(field, opt, points, normals, s, alpha)
+    return (time.perf_counter() - t0) / n * 1000
+
+
+def bench_training(reps=5, steps=3):
+    s = sp_sdf.Settings(noise="exp")
+    cloud = sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", s)
+    points, normals = torch.from_numpy(cloud.points), torch.from_numpy(cloud.normals)
+    alpha = sp_sdf.sp_alpha(0, s)
+    check_same_step(s, points, normals, alpha)
+    torch.manual_seed(0)
+    ours = sp_sdf.SDFField(s)
+    ref = StraightforwardField(ours)
+    runs = [("sp_sdf", sp_sdf.training_step, ours, sp_sdf.make_optimizer(ours, s)),
+            ("straightforward", straightforward_step, ref, torch.optim.Adam(ref.parameters(), lr=1e-3))]
+    for _, step, field, opt in runs:  # warm up
+        time_steps(step, field, opt, points, normals, s, alpha, 1)
+    ms = {name: [] for name, *_ in runs}
+    for _ in range(reps):  # alternate, so that both see the same machine load
+        for name, step, field, opt in runs:
+            ms[name].append(time_steps(step, field, opt, points, normals, s, alpha, steps))
+    a, b = (statistics.median(ms[name]) for name, *_ in runs)
+    print(f"training step, batch {s.batch} + {s.batch}, {reps} x {steps} steps each, median:")
+    print(f"  sp_sdf           {a:7.0f} ms/step   (runs: {', '.join(f'{v:.0f}' for v in ms['sp_sdf'])})")
+    print(f"  straightforward  {b:7.0f} ms/step   (runs: "
+          f"{', '.join(f'{v:.0f}' for v in ms['straightforward'])})")
+    print(f"  ratio            {b / a:7.1f}x")
+    return ours
+
+
+def bench_grid(field):
+    for n in (128, 256):
+        t0 = time.perf_counter()
+        sp_sdf.evaluate_grid(field, n)
+        print(f"grid evaluation at {n}^3: {time.perf_counter() - t0:.1f} s")
+
+
+MESH_512 = """
+import resource, sys, time, torch
+sys.path.insert(0, {root!r})
+import sp_sdf
+s = sp_sdf.Settings(resolution=512)
+cloud = sp_sdf.load_input({root!r} + "/shapes/creature.xyz", s)
+torch.manual_seed(0)
+field = sp_sdf.SDFField(s)
+t0 = time.perf_counter()
+mesh = sp_sdf.extract_mesh(sp_sdf.evaluate_grid(field, 512), cloud)
+print(f"meshing at 512^3 (untrained field, {{len(mesh.faces)}} faces): {{time.perf_counter() - t0:.0f}} s, "
+      f"peak resident memory {{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20:.2f}} GB")
+"""
+
+FIRST_STEP = """
+import os, sys
+sys.path.insert(0, {root!r})
+import sp_sdf
+def first_step(*args):
+    print("first step", flush=True)
+    os._exit(0)
+sp_sdf.training_step = first_step
+sp_sdf.main([{cloud!r}, "--out", {out!r}])
+"""
+
+
+def bench_processes():
+    subprocess.run([sys.executable, "-c", MESH_512.format(root=str(ROOT))], check=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        rng = np.random.default_rng(0)  # 100k points on a sphere, with normals
+        normals = rng.normal(size=(100_000, 3))
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        cloud = Path(tmp) / "sphere.xyz"
+        np.savetxt(cloud, np.hstack([0.5 * normals, normals]), fmt="%.6f")
+        seconds = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            script = FIRST_STEP.format(root=str(ROOT), cloud=str(cloud), out=str(Path(tmp) / "out"))
+            subprocess.run([sys.executable, "-c", script], check=True, capture_output=True)
+            seconds.append(time.perf_counter() - t0)
+        print(f"launch to first training step, 100k-point .xyz: {statistics.median(seconds):.1f} s "
+              f"(median of 3: {', '.join(f'{v:.1f}' for v in seconds)})")
+
+
+if __name__ == "__main__":
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    field = bench_training()
+    bench_grid(field)
+    bench_processes()
