@@ -323,7 +323,8 @@ class HashEncoding(nn.Module):
     densely (one entry per vertex, no collisions); finer levels share T entries
     through the spatial hash of [2], xor_k(i_k * prime_k) mod T, computed with
     uint32 wrap-around like tiny-cuda-nn. The features of x are the (bi/tri)linear
-    interpolation of its cell's 2^dim corners, for all levels in one gather.
+    interpolation of its cell's 2^dim corners, for all levels in one gather; on
+    request the interpolation also gives their derivatives with respect to x.
     """
     PRIMES = (1, 2654435761, 805459861)
 
@@ -347,10 +348,10 @@ class HashEncoding(nn.Module):
         # the step from a cell's lower corner to its corner c on the dense levels
         corners = torch.tensor(list(itertools.product((0, 1), repeat=dim)))  # (2^dim, dim), c_0 slowest
         self.register_buffer("corner_step", self.stride[:self.n_dense] @ corners.T, persistent=False)
-        # [2] initialises the table uniformly in +-1e-4: the encoding starts near zero
-        # The table is stored as F planes of rows (F, rows): gathering along a plane
-        # and adding gradients back into it is several times faster on a CPU than
-        # moving rows of F numbers (measured: 26 against 120 ms a step for the scatter).
+        # The table is stored as F planes of rows, (F, rows): adding the gradients back
+        # into a plane is several times faster on a CPU than into rows of F numbers
+        # (measured here: 26 against 120 ms for one step's scatter). [2] initialises it
+        # uniformly in +-1e-4, so the encoding starts near zero.
         self.table = nn.Parameter(torch.empty(features, sum(sizes)).uniform_(-1e-4, 1e-4))
 
     @property
@@ -367,7 +368,7 @@ class HashEncoding(nn.Module):
         # the cell's lower corner: floor(p), but x = 1 exactly stays in the last cell
         lower = torch.minimum(p.detach().floor(), self.res[:, None, None] - 1.0)
         t = p - lower  # position inside the cell, in [0, 1]
-        dt = (self.res[:, None, None] / 2).expand_as(t)  # dt/dx
+        dt = self.res[:, None, None] / 2 * (x.T.abs() <= 1)  # dt/dx: 0 where the clamp holds x
         if self.smoothstep:
             t, dt = t * t * (3 - 2 * t), dt * 6 * t * (1 - t)
         index = self.corner_index(lower.long())                                   # (L, 2^dim, N)
@@ -489,7 +490,8 @@ class SDFField(nn.Module):
         for l in reversed(range(len(self.hidden))):
             delta = (delta * self.act_slope(pre[l])) @ self.hidden[l].weight
             if l + 1 == self.skip:  # the layer's input was concat(h, inp) / sqrt(2)
-                delta, d_skip = delta[:, :-inp.shape[1]] / math.sqrt(2), delta[:, -inp.shape[1]:] / math.sqrt(2)
+                delta = delta / math.sqrt(2)
+                delta, d_skip = delta[:, :-inp.shape[1]], delta[:, -inp.shape[1]:]
         return f, delta + d_skip
 
     def act_slope(self, z):
@@ -613,7 +615,7 @@ def train(cloud: PointCloud, s: Settings, progress=True):
     from tqdm import tqdm
     device = pick_device(s.device)
     torch.manual_seed(s.seed)
-    field = SDFField(s).to(device)
+    field = SDFField(s, dim=cloud.points.shape[1]).to(device)  # 3, or 2 in playground2d.py
     points = torch.from_numpy(cloud.points).to(device)
     normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
     opt = make_optimizer(field, s)
@@ -646,7 +648,7 @@ def training_step(field, opt, points, normals, s: Settings, alpha):
     points drawn from the cloud and as many off-surface points uniform in the box.
     Returns the weighted loss terms as numbers."""
     pick = torch.randint(len(points), (s.batch,), device=points.device)
-    off = torch.rand(s.batch, 3, device=points.device) * 2 - 1
+    off = torch.rand(s.batch, points.shape[1], device=points.device) * 2 - 1
     x = torch.cat([points[pick], off])
     f, grad = field_and_gradient(field, x, alpha)
     terms = loss_terms(s, f, grad, None if normals is None else normals[pick], s.batch)
@@ -683,7 +685,7 @@ def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
     i = torch.arange(n, device=device)
     if lipschitz > 0:
         m = (n - 2) // b + 2  # block corners per axis, at 0, b, ..., (m - 1) b >= n - 1
-        corner = torch.arange(m, device=device) * b
+        corner = (torch.arange(m, device=device) * b).clamp(max=n - 1)  # the last block may be thinner
         coarse = f_at(torch.cartesian_prod(corner, corner, corner)).view(m, m, m)
         corners = torch.stack([coarse[u:m - 1 + u, v:m - 1 + v, w:m - 1 + w]
                                for u, v, w in itertools.product((0, 1), repeat=3)])
@@ -948,32 +950,37 @@ def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
     true distance the grey lines are evenly spaced; a black line away from the
     surface is a spurious zero set."""
     plt = pyplot()
-    from matplotlib.colors import TwoSlopeNorm
-    from matplotlib.ticker import MaxNLocator
     u = np.linspace(-1, 1, values.shape[0])
     v = np.linspace(-1, 1, values.shape[1])
-    # white at f = 0, and each sign gets the whole of its half of the colour map:
-    # the inside is usually much thinner than the outside
-    norm = TwoSlopeNorm(0, min(values.min(), -1e-6), max(values.max(), 1e-6))
     fig, ax = plt.subplots(figsize=(5.2, 4.4), dpi=100)
-    # 64 colours look smooth and keep the PNG small
-    image = ax.imshow(values.T, origin="lower", extent=(-1, 1, -1, 1), norm=norm,
-                      cmap=plt.get_cmap("RdBu_r", 64))
+    image, ticks = sdf_image(ax, values)
     steps = np.arange(np.ceil(values.min() / 0.05), np.floor(values.max() / 0.05) + 1)
     ax.contour(u, v, values.T, levels=0.05 * steps[steps != 0], colors="0.35", linewidths=0.4)
     if values.min() < 0 < values.max():
         ax.contour(u, v, values.T, levels=[0], colors="black", linewidths=1.6)
-    # the colour bar's halves have different scales: ticks for each
-    ticks = np.union1d(MaxNLocator(3).tick_values(norm.vmin, 0),
-                       MaxNLocator(5).tick_values(0, norm.vmax))
-    fig.colorbar(image, ax=ax, label="f (iso-lines every 0.05)",
-                 ticks=ticks[(ticks >= norm.vmin) & (ticks <= norm.vmax)])
+    fig.colorbar(image, ax=ax, label="f (iso-lines every 0.05)", ticks=ticks)
     ax.set_xlabel(labels[0])
     ax.set_ylabel(labels[1])
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def sdf_image(ax, values):
+    """Draw values[i, j] = f(u_i, v_j) on [-1, 1]^2: white at f = 0, blue inside, red
+    outside, each sign with the whole of its half of the colour map (the inside is
+    usually much thinner than the outside). Returns the image and colour-bar ticks for
+    both halves, whose scales differ."""
+    plt = pyplot()
+    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.ticker import MaxNLocator
+    norm = TwoSlopeNorm(0, min(values.min(), -1e-6), max(values.max(), 1e-6))
+    # 64 colours look smooth and keep the PNG small
+    image = ax.imshow(values.T, origin="lower", extent=(-1, 1, -1, 1), norm=norm,
+                      cmap=plt.get_cmap("RdBu_r", 64))
+    ticks = np.union1d(MaxNLocator(3).tick_values(norm.vmin, 0), MaxNLocator(5).tick_values(0, norm.vmax))
+    return image, ticks[(ticks >= norm.vmin) & (ticks <= norm.vmax)]
 
 
 PREVIEW_VIEWS = ((25, -60), (-15, 15), (-70, -100))  # (elevation, azimuth), as shapes/previews

@@ -1,6 +1,6 @@
 """Speed benchmark of sp_sdf.py (not a test: pytest does not collect it).
 
-    python tests/bench.py            # about 3 minutes on a 2-core CPU
+    python tests/bench.py            # about 4 minutes on a 2-core CPU
 
 1. The training step of the default model (10k surface + 10k off-surface points,
    SP on, siren loss), against a straightforward implementation of the same model
@@ -39,6 +39,7 @@ class StraightforwardField(nn.Module):
     def __init__(self, ours: sp_sdf.SDFField):
         super().__init__()
         enc = ours.encoding
+        assert ours.dim == 3 and not enc.smoothstep and isinstance(ours.act, nn.Softplus)  # as written here
         self.res, self.table_size = enc.res.tolist(), enc.table_size
         # one table per level, holding the same numbers as our single table
         sizes = [min((r + 1) ** 3, enc.table_size) for r in self.res]
@@ -94,6 +95,13 @@ def straightforward_step(field, opt, points, normals, s, alpha):
     return {name: term.item() for name, term in terms.items()}
 
 
+def straightforward_adam(field, s):
+    """The same Adam as sp_sdf.make_optimizer, in PyTorch's plain (not fused) form."""
+    mlp = [p for name, p in field.named_parameters() if not name.startswith("tables.")]
+    return torch.optim.Adam([dict(params=list(field.tables), lr=s.lr_table), dict(params=mlp, lr=s.lr)],
+                            betas=(0.9, 0.99), eps=1e-15)
+
+
 def check_same_step(s, points, normals, alpha):
     """One step of each from the same weights and batch: same loss, same table update."""
     torch.manual_seed(0)
@@ -138,7 +146,7 @@ def bench_training(reps=5, steps=3):
     ours = sp_sdf.SDFField(s)
     ref = StraightforwardField(ours)
     runs = [("sp_sdf", sp_sdf.training_step, ours, sp_sdf.make_optimizer(ours, s)),
-            ("straightforward", straightforward_step, ref, torch.optim.Adam(ref.parameters(), lr=1e-3))]
+            ("straightforward", straightforward_step, ref, straightforward_adam(ref, s))]
     for _, step, field, opt in runs:  # warm up
         time_steps(step, field, opt, points, normals, s, alpha, 1)
     ms = {name: [] for name, *_ in runs}
@@ -151,28 +159,39 @@ def bench_training(reps=5, steps=3):
     print(f"  straightforward  {b:7.0f} ms/step   (runs: "
           f"{', '.join(f'{v:.0f}' for v in ms['straightforward'])})")
     print(f"  ratio            {b / a:7.1f}x")
-    return ours
 
 
-def bench_grid(field):
+def bench_grid():
+    """Grid evaluation of a field fitted to the creature for a while (its surface, not
+    the initial sphere's, decides how much of the grid lies near the zero set)."""
+    s = sp_sdf.Settings(iters=150, noise="exp")
+    field, _ = sp_sdf.train(sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", s), s, progress=False)
     for n in (128, 256):
+        seconds = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            values = sp_sdf.evaluate_grid(field, n)
+            seconds.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        sp_sdf.evaluate_grid(field, n)
-        print(f"grid evaluation at {n}^3: {time.perf_counter() - t0:.1f} s")
+        full = sp_sdf.evaluate_grid(field, n, lipschitz=0)
+        every = time.perf_counter() - t0
+        differ = int(((values > 0) != (full > 0)).sum())
+        print(f"grid evaluation at {n}^3 (creature, {s.iters} steps): {statistics.median(seconds):.1f} s "
+              f"(median of 3); every point: {every:.1f} s; signs that differ: {differ}")
 
 
 MESH_512 = """
 import resource, sys, time, torch
 sys.path.insert(0, {root!r})
 import sp_sdf
-s = sp_sdf.Settings(resolution=512)
+s = sp_sdf.Settings(iters=150, noise="exp")
 cloud = sp_sdf.load_input({root!r} + "/shapes/creature.xyz", s)
-torch.manual_seed(0)
-field = sp_sdf.SDFField(s)
+field, _ = sp_sdf.train(cloud, s, progress=False)
 t0 = time.perf_counter()
 mesh = sp_sdf.extract_mesh(sp_sdf.evaluate_grid(field, 512), cloud)
-print(f"meshing at 512^3 (untrained field, {{len(mesh.faces)}} faces): {{time.perf_counter() - t0:.0f}} s, "
-      f"peak resident memory {{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20:.2f}} GB")
+print(f"meshing at 512^3 (creature, {{s.iters}} steps, {{len(mesh.faces)}} faces): "
+      f"{{time.perf_counter() - t0:.0f}} s, peak resident memory of the process "
+      f"{{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20:.2f}} GB", flush=True)
 """
 
 FIRST_STEP = """
@@ -206,7 +225,8 @@ def bench_processes():
 
 
 if __name__ == "__main__":
+    sys.stdout.reconfigure(line_buffering=True)  # in order with the child processes' lines
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    field = bench_training()
-    bench_grid(field)
+    bench_training()
+    bench_grid()
     bench_processes()

@@ -245,12 +245,31 @@ def test_encoding_jacobian_matches_autograd(smoothstep):
     enc = sp_sdf.HashEncoding(3, smoothstep=smoothstep, **SMALL).double()
     with torch.no_grad():
         enc.table.normal_()
-    x = torch.rand(12, 3, dtype=torch.float64) * 1.8 - 0.9
+    x = torch.rand(12, 3, dtype=torch.float64) * 2.4 - 1.2  # some outside the box: clamped, slope 0
+    x[0] = torch.tensor([1.0, -1.0, 0.5])  # on the box's faces and on grid vertices
     features, jac = enc(x, jacobian=True)
     full = torch.autograd.functional.jacobian(enc, x)  # (N, E, N, 3): each point's block
     want = torch.stack([full[n, :, n, :] for n in range(len(x))]).permute(2, 0, 1)
     assert torch.allclose(features, enc(x)) and jac.shape == (3, 12, enc.out_dim)
     assert torch.allclose(jac, want, atol=1e-10)
+    assert (jac[:, (x.abs() > 1).any(1)] == 0).any() and jac.abs().max() > 1
+
+
+@pytest.mark.parametrize("dim", [1, 2])
+def test_field_gradient_matches_autograd_on_a_line_and_in_the_plane(dim):
+    """playground2d.py fits 1D and 2D fields with the same code."""
+    torch.manual_seed(0)
+    field = sp_sdf.SDFField(small_settings(layers=2), dim=dim).double()
+    with torch.no_grad():
+        field.encoding.table.normal_()
+        for p in field.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    x = torch.rand(30, dim, dtype=torch.float64) * 1.9 - 0.95
+    torch.manual_seed(1)
+    f, grad = sp_sdf.field_and_gradient(field, x, 0.2)
+    f_want, grad_want = autograd_gradient(field, x, 0.2, seed=1)
+    assert grad.shape == (30, dim) and torch.allclose(f, f_want, atol=1e-12)
+    assert torch.allclose(grad, grad_want, atol=1e-7)
 
 
 def perturbed_field(**kw):

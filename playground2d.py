@@ -1,0 +1,439 @@
+"""
+playground2d.py: the ideas of sp_sdf.py on a line and in the plane, in seconds on a CPU.
+
+    python playground2d.py                             # the whole tour: out/playground2d/
+    python playground2d.py --experiment sp --shape comb
+    python playground2d.py --list                      # the shapes
+
+It imports the hash encoding, the field, the losses, the SP schedules and the training
+step from sp_sdf.py and adds only what 2D needs: shapes with exact signed distances,
+pictures of a whole field, and metrics against the exact field. The tour:
+
+1. nonunique: on a line, S = {-1, +1}. The eikonal equation |f'| = 1 with f = 0 on S (the
+   report's (1)) has many solutions besides the signed distance |x| - 1 (Fig. 1); which
+   one does gradient descent find, from several seeds, with and without the off-surface
+   term (5) or the heat loss (9)?
+2. losses: one shape (the star, or --shape) fitted with each combination of terms:
+   surface + eikonal, then + off-surface, + normal, + heat, and heat without eikonal
+   (the report's Fig. 9).
+3. sp: the SP schedules none / exp / constant / sine on the comb and the nested rings
+   (or --shape), same seed.
+Every 2D fit is measured against the exact SDF (metrics.md).
+"""
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import sp_sdf
+
+# ----------------------------------------------------------------------------
+# Shapes with exact signed distances. A shape is a union of disjoint parts (polygons,
+# disks, rings); for disjoint parts the SDF of the union is the minimum of theirs.
+
+
+def polygon(*xy):
+    """A simple polygon, its vertices stored counter-clockwise (positive signed area)."""
+    xy = np.array(xy, dtype=np.float64)
+    area = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1]) / 2
+    return ("polygon", xy if area > 0 else xy[::-1])
+
+
+def disk(cx, cy, r):
+    return ("disk", (cx, cy, r))
+
+
+def ring(cx, cy, r_in, r_out):
+    return ("ring", (cx, cy, r_in, r_out))
+
+
+def star(points=5, r_out=0.75, r_in=0.32):
+    angle = np.pi / 2 + np.arange(2 * points) * np.pi / points
+    radius = np.where(np.arange(2 * points) % 2 == 0, r_out, r_in)
+    return polygon(*np.stack([radius * np.cos(angle), radius * np.sin(angle)], 1))
+
+
+def comb(teeth=4, gap=0.06):
+    """A bar with teeth pointing down, narrow gaps between them: thin walls."""
+    width = (1.3 - (teeth - 1) * gap) / teeth
+    xy = [(-0.65, 0.55)]
+    for t in range(teeth):  # down one tooth, up the other side, across the gap
+        left = -0.65 + t * (width + gap)
+        xy += [(left, -0.6), (left + width, -0.6), (left + width, 0.3)]
+        if t < teeth - 1:
+            xy += [(left + width + gap, 0.3)]
+    xy += [(0.65, 0.55)]
+    return polygon(*xy)
+
+
+SHAPES = {
+    "circle": ("a disk: the simplest case", [disk(0, 0, 0.6)]),
+    "square": ("sharp corners", [polygon((-0.55, -0.55), (0.55, -0.55), (0.55, 0.55), (-0.55, 0.55))]),
+    "L": ("a concave corner", [polygon((-0.6, -0.6), (0.6, -0.6), (0.6, -0.15), (-0.15, -0.15),
+                                       (-0.15, 0.6), (-0.6, 0.6))]),
+    "star": ("thin spikes", [star()]),
+    "two_disks": ("two pieces", [disk(-0.45, 0.0, 0.3), disk(0.45, 0.1, 0.25)]),
+    "annulus": ("a hole", [ring(0, 0, 0.3, 0.65)]),
+    "comb": ("thin teeth, narrow gaps", [comb()]),
+    "rings": ("nested rings: a hole inside a hole", [ring(0, 0, 0.5, 0.72), ring(0, 0, 0.12, 0.3)]),
+}
+
+
+def part_sdf(part, p):
+    kind, data = part
+    if kind == "disk":
+        cx, cy, r = data
+        return np.hypot(p[:, 0] - cx, p[:, 1] - cy) - r
+    if kind == "ring":
+        cx, cy, r_in, r_out = data
+        return np.abs(np.hypot(p[:, 0] - cx, p[:, 1] - cy) - (r_in + r_out) / 2) - (r_out - r_in) / 2
+    from matplotlib.path import Path as MplPath
+    a, b = data, np.roll(data, -1, axis=0)  # the edges a -> b
+    ab = b - a
+    t = np.clip(((p[:, None] - a) * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)  # nearest point's place
+    dist = np.linalg.norm(p[:, None] - (a + t[..., None] * ab), axis=-1).min(1)
+    return np.where(MplPath(data).contains_points(p), -dist, dist)
+
+
+def exact_sdf(shape, p):
+    """The signed distance of the points p (N, 2) to a shape: negative inside."""
+    return np.min([part_sdf(part, p) for part in SHAPES[shape][1]], axis=0)
+
+
+def boundary_points(shape, n, seed=0):
+    """n points spread uniformly along the shape's boundary, with outward normals."""
+    pieces = []  # (length, sampler) per boundary curve
+    for kind, data in SHAPES[shape][1]:
+        if kind == "polygon":
+            for a, b in zip(data, np.roll(data, -1, axis=0)):
+                d = b - a  # counter-clockwise: the outward normal is d turned clockwise
+                pieces.append((np.linalg.norm(d), lambda u, a=a, d=d: (
+                    a + u[:, None] * d, np.tile([d[1], -d[0]] / np.linalg.norm(d), (len(u), 1)))))
+        else:
+            cx, cy, *radii = data
+            for r, side in ([(radii[0], 1)] if kind == "disk" else [(radii[0], -1), (radii[1], 1)]):
+                pieces.append((2 * np.pi * r, lambda u, r=r, side=side, c=(cx, cy): (
+                    np.array(c) + r * np.stack([np.cos(2 * np.pi * u), np.sin(2 * np.pi * u)], 1),
+                    side * np.stack([np.cos(2 * np.pi * u), np.sin(2 * np.pi * u)], 1))))
+    rng = np.random.default_rng(seed)
+    lengths = np.array([length for length, _ in pieces])
+    which = rng.choice(len(pieces), n, p=lengths / lengths.sum())
+    points, normals = np.zeros((n, 2)), np.zeros((n, 2))
+    for k, (_, sample) in enumerate(pieces):
+        mask = which == k
+        points[mask], normals[mask] = sample(rng.random(mask.sum()))
+    return points.astype(np.float32), normals.astype(np.float32)
+
+
+# ----------------------------------------------------------------------------
+# Fitting: sp_sdf's training loop on a 2D point cloud (already in the box [-1, 1]^2).
+
+# sp_sdf.py's defaults, scaled to the plane: fewer, coarser levels and a smaller table
+# (a 2D shape has far less detail than a 3D scan), 2000 + 2000 points a step.
+# The CPU: models this small gain nothing from a GPU.
+SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=2000, iters=400, device="cpu")
+GRID = 256  # the exact and the learned field are compared on GRID x GRID points
+
+
+def fit_2d(shape, s):
+    cloud = sp_sdf.PointCloud(*boundary_points(shape, 5000, s.seed), np.zeros(2), 1.0)
+    return sp_sdf.train(cloud, s, progress=False)[0]
+
+
+def grid_points(n=GRID):
+    axis = np.linspace(-1, 1, n)
+    u, v = np.meshgrid(axis, axis, indexing="ij")
+    return np.stack([u.ravel(), v.ravel()], 1)
+
+
+@torch.no_grad()
+def field_on_grid(field, n=GRID):
+    return field(torch.from_numpy(grid_points(n)).float()).numpy().reshape(n, n)
+
+
+def zero_contour(values):
+    """The zero level set of a grid [-1, 1]^2 as points, by scikit-image."""
+    from skimage.measure import find_contours
+    lines = find_contours(values, 0.0)
+    if not lines:
+        return np.zeros((0, 2))
+    return np.concatenate(lines) / (values.shape[0] - 1) * 2 - 1
+
+
+def metrics_2d(shape, values):
+    """The learned field on the grid against the exact one. IoU of the inside sets on
+    the whole box [-1, 1]^2; Chamfer (mean of the two directed mean distances) and
+    Hausdorff of the zero contour against the true curve, both divided by the shape's
+    bounding-box diagonal as in sp_sdf.py (the distance from the contour to the curve is
+    |sdf| itself; back, from 20,000 points spread along the curve); mean |f - sdf| near
+    the curve (|sdf| < 0.05) and in the whole box."""
+    from scipy.spatial import cKDTree
+    exact = exact_sdf(shape, grid_points(values.shape[0])).reshape(values.shape)
+    inside, truth = values < 0, exact < 0
+    iou = (inside & truth).sum() / max((inside | truth).sum(), 1)
+    curve = boundary_points(shape, 20_000, seed=1)[0]
+    diagonal = np.linalg.norm(curve.max(0) - curve.min(0))
+    found = zero_contour(values)
+    if len(found):
+        a = np.abs(exact_sdf(shape, found))
+        b = cKDTree(found).query(curve)[0]
+        chamfer, hausdorff = (a.mean() + b.mean()) / 2 / diagonal, max(a.max(), b.max()) / diagonal
+    else:
+        chamfer = hausdorff = float("inf")
+    error = np.abs(values - exact)
+    return dict(iou=iou, chamfer=chamfer, hausdorff=hausdorff,
+                error_near=error[np.abs(exact) < 0.05].mean(), error_box=error.mean())
+
+
+# ----------------------------------------------------------------------------
+# Pictures.
+
+
+def field_panel(ax, values, shape, title):
+    """One fitted field: colours by sp_sdf's convention (blue inside, red outside),
+    its zero contour in black and the true curve dashed in green."""
+    image, ticks = sp_sdf.sdf_image(ax, values)
+    axis = np.linspace(-1, 1, values.shape[0])
+    exact = exact_sdf(shape, grid_points(values.shape[0])).reshape(values.shape)
+    ax.contour(axis, axis, exact.T, levels=[0], colors="limegreen", linewidths=1.2, linestyles="--")
+    if values.min() < 0 < values.max():
+        ax.contour(axis, axis, values.T, levels=[0], colors="black", linewidths=1.2)
+    ax.set_title(title, fontsize=9)
+    ax.set_xticks([-1, 0, 1])
+    ax.set_yticks([-1, 0, 1])
+    return image, ticks
+
+
+def panels(fields, shape, path, suptitle):
+    """A row of field panels with one colour bar each and a legend for the lines."""
+    from matplotlib.lines import Line2D
+    plt = sp_sdf.pyplot()
+    fig, axes = plt.subplots(1, len(fields), figsize=(3.1 * len(fields), 3.4), dpi=100, squeeze=False)
+    for ax, (title, values) in zip(axes[0], fields.items()):
+        image, ticks = field_panel(ax, values, shape, title)
+        fig.colorbar(image, ax=ax, fraction=0.046, pad=0.03, label="f", ticks=ticks)
+        ax.set_xlabel("x")
+    axes[0][0].set_ylabel("y")
+    fig.legend([Line2D([], [], color="black"), Line2D([], [], color="limegreen", ls="--")],
+               ["learned zero set", "true curve"], loc="lower center", ncol=2, fontsize=9)
+    fig.suptitle(suptitle, fontsize=10)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    sp_sdf.write_atomic(path, lambda tmp: fig.savefig(tmp, format="png"))
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------
+# The experiments. Each returns its metrics rows.
+
+SIREN, HOTSPOT = sp_sdf.LOSS_PRESETS["siren"], sp_sdf.LOSS_PRESETS["hotspot"]
+LOSS_VARIANTS = {  # sp_sdf's loss presets, with terms switched off
+    "surface + eikonal": {**SIREN, "w_normal": 0, "w_offsurface": 0},
+    "+ off-surface (5)": {**SIREN, "w_normal": 0},
+    "+ normal (3)": SIREN,
+    "+ heat (9), HotSpot": HOTSPOT,
+    "heat, no eikonal": {**HOTSPOT, "w_eikonal": 0},
+}
+
+
+# The line [-2, 2], and a field four levels deep on it (sp_sdf's box [-1, 1] holds x / 2).
+LINE_X = np.linspace(-2, 2, 401)
+LINE = dict(levels=4, log2_table=10, base_res=4, finest_res=32, hidden=32, batch=256, iters=300,
+            device="cpu")
+
+
+def zigzag(x):
+    """Another solution of |f'| = 1 with f(-1) = f(1) = 0: equal to |x| - 1 for |x| >= 1/2,
+    it folds back to 0 at x = 0 instead of reaching -1 there."""
+    return np.abs(np.abs(x) - 0.5) - 0.5
+
+
+def fit_line(s, seeds):
+    """f on LINE_X for S = {-1, +1}, from several random starts (no geometric
+    initialisation, which would start at the answer), in the units of x."""
+    points = torch.tensor([[-0.5], [0.5]])
+    normals = torch.tensor([[-1.0], [1.0]])
+    curves = []
+    for seed in seeds:
+        torch.manual_seed(seed)
+        field = sp_sdf.SDFField(s, dim=1)
+        for layer in [*field.hidden, field.out]:
+            layer.reset_parameters()  # PyTorch's random initialisation
+        opt = sp_sdf.make_optimizer(field, s)
+        for step in range(s.iters):
+            sp_sdf.training_step(field, opt, points, normals, s, sp_sdf.sp_alpha(step, s))
+        with torch.no_grad():
+            curves.append(2 * field(torch.from_numpy(LINE_X / 2).float()[:, None]).numpy())
+    return curves
+
+
+def experiment_nonunique(args, out):
+    plt = sp_sdf.pyplot()
+    names = ["surface + eikonal", "+ off-surface (5)", "+ heat (9), HotSpot"]
+    variants = {name: LOSS_VARIANTS[name] for name in names}
+    fig, axes = plt.subplots(1, 1 + len(variants), figsize=(15, 3.6), dpi=100, sharey=True)
+    x, sdf = LINE_X, np.abs(LINE_X) - 1
+    axes[0].plot(x, sdf, color="black", lw=2, label="signed distance |x| - 1")
+    axes[0].plot(x, zigzag(x), color="tab:orange", lw=1.5, ls="--", label="also |f'| = 1, f(+-1) = 0")
+    axes[0].set_title("two solutions of the eikonal equation", fontsize=9)
+    axes[0].legend(fontsize=8, loc="upper center")
+    rows = []
+    for ax, (name, weights) in zip(axes[1:], variants.items()):
+        s = sp_sdf.Settings(**{**LINE, **weights, "noise": "none", "iters": args.iters or LINE["iters"]})
+        curves = fit_line(s, range(args.seed, args.seed + 5))
+        ax.plot(x, sdf, color="black", lw=2, alpha=0.3)
+        for k, curve in enumerate(curves):
+            ax.plot(x, curve, lw=1, label=f"seed {args.seed + k}")
+        inside = np.abs(x) < 1
+        errors = [np.abs(c - sdf)[inside].max() for c in curves]
+        ax.set_title(f"{name}: 5 seeds\nworst |f - sdf| inside: {max(errors):.2f}", fontsize=9)
+        rows.append(dict(experiment="nonunique", shape="S = {-1, 1}", variant=name,
+                         error_box=float(np.mean([np.abs(c - sdf).mean() for c in curves])),
+                         fits_within_0_1=sum(e < 0.1 for e in errors)))
+    axes[1].legend(fontsize=7, loc="upper center")
+    for ax in axes:
+        ax.axhline(0, color="0.6", lw=0.6)
+        ax.plot([-1, 1], [0, 0], "o", color="black", ms=4)
+        ax.set_xlabel("x")
+        ax.set_ylim(-1.2, 1.2)
+    axes[0].set_ylabel("f(x)")
+    fig.tight_layout()
+    sp_sdf.write_atomic(out / "nonunique.png", lambda tmp: fig.savefig(tmp, format="png"))
+    plt.close(fig)
+    print("nonunique.png: S = {-1, 1} on a line. Left, the signed distance and another function with "
+          "|f'| = 1 almost everywhere and f = 0 on S. Right, 5 random starts of each loss.")
+    return rows
+
+
+def settings_2d(args, **kw):
+    return sp_sdf.Settings(**{**SMALL_2D, "seed": args.seed, **({"iters": args.iters} if args.iters else {}),
+                              **kw})
+
+
+def experiment_losses(args, out):
+    shape = args.shape or "star"
+    fields, rows = {}, []
+    for name, weights in LOSS_VARIANTS.items():
+        field = fit_2d(shape, settings_2d(args, noise="none", **weights))
+        fields[name] = field_on_grid(field)
+        rows.append(dict(experiment="losses", shape=shape, variant=name, **metrics_2d(shape, fields[name])))
+    panels(fields, shape, out / f"losses-{shape}.png", f"{shape}: each combination of loss terms, no SP")
+    print(f"losses-{shape}.png: the learned SDF of {shape!r} for each loss (the report's Fig. 9)")
+    return rows
+
+
+def experiment_sp(args, out):
+    plt = sp_sdf.pyplot()
+    rows = []
+    for shape in [args.shape] if args.shape else ["comb", "rings"]:
+        fields = {}
+        for noise in ("none", "exp", "constant", "sine"):
+            s = settings_2d(args, noise=noise)
+            field = fit_2d(shape, s)
+            fields[noise] = field_on_grid(field)
+            rows.append(dict(experiment="sp", shape=shape, variant=noise, **metrics_2d(shape, fields[noise])))
+        panels(fields, shape, out / f"sp-{shape}.png", f"{shape}: the SP schedules, siren loss, same seed")
+        print(f"sp-{shape}.png: the learned SDF of {shape!r} with each SP schedule")
+    fig, ax = plt.subplots(figsize=(5.5, 3.4), dpi=100)
+    for noise in ("exp", "constant", "sine"):
+        s = settings_2d(args, noise=noise)
+        ax.plot(range(s.iters), [sp_sdf.sp_alpha(i, s) for i in range(s.iters)], label=noise)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("alpha (noise std / 1.9)")
+    ax.set_title("the SP schedules of alpha (0 after the SP phase)", fontsize=10)
+    ax.legend()
+    fig.tight_layout()
+    sp_sdf.write_atomic(out / "sp-schedules.png", lambda tmp: fig.savefig(tmp, format="png"))
+    plt.close(fig)
+    print("sp-schedules.png: alpha against the step for each schedule")
+    return rows
+
+
+EXPERIMENTS = {"nonunique": experiment_nonunique, "losses": experiment_losses, "sp": experiment_sp}
+
+
+def metrics_table(rows):
+    columns = ["experiment", "shape", "variant", "iou", "chamfer", "hausdorff", "error_near",
+               "error_box", "fits_within_0_1"]
+    used = [c for c in columns if any(c in r for r in rows)]
+    cell = lambda v: "" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v)
+    lines = ["| " + " | ".join(used) + " |", "|" + "---|" * len(used)]
+    lines += ["| " + " | ".join(cell(r.get(c)) for c in used) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------
+# Command line.
+
+
+def parse_args(argv):
+    parser = sp_sdf.ArgumentParser(description=__doc__.split("\n\n")[0].strip(),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--experiment", choices=["all", *EXPERIMENTS], default="all")
+    parser.add_argument("--shape", help="the shape of the losses and sp experiments (--list names them)")
+    parser.add_argument("--list", action="store_true", help="list the shapes and stop")
+    parser.add_argument("--iters", type=int, help="training steps of every fit (default: 400 in 2D)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="out/playground2d")
+    parser.add_argument("--show", action="store_true", help="open the figures in a window at the end")
+    args = parser.parse_args(argv)
+    if args.shape is not None and args.shape not in SHAPES:
+        parser.error(f"--shape {args.shape}: unknown; one of {', '.join(SHAPES)}")
+    if args.shape is not None and args.experiment == "nonunique":
+        parser.error("--shape: the nonunique experiment is on a line; the shapes are for losses and sp")
+    if args.iters is not None and args.iters < 1:
+        parser.error(f"--iters must be at least 1, got {args.iters}")
+    if not 0 <= args.seed < 2 ** 32:
+        parser.error(f"--seed must be in [0, 2^32), got {args.seed}")
+    return args
+
+
+def main(argv=None):
+    try:
+        args = parse_args(sys.argv[1:] if argv is None else argv)
+        if args.list:
+            for name, (what, _) in SHAPES.items():
+                print(f"{name:10s} {what}")
+            return
+        out = sp_sdf.prepare_out_dir(args.out, [], [])
+        rows, start = [], time.perf_counter()
+        for name, run in EXPERIMENTS.items():
+            if args.experiment in ("all", name):
+                rows += run(args, out)
+    except sp_sdf.UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("error: interrupted; the figures written so far are complete", file=sys.stderr)
+        sys.exit(130)
+    table = metrics_table(rows)
+    sp_sdf.write_atomic(out / "metrics.md", lambda tmp: Path(tmp).write_text(table))
+    print(table)
+    print(f"wrote {out}/ in {time.perf_counter() - start:.0f} s")
+    if args.show:
+        show(out)
+
+
+def show(out):
+    plt = sp_sdf.pyplot()
+    for backend in ("macosx", "QtAgg", "TkAgg"):  # whichever this machine can open
+        try:
+            plt.switch_backend(backend)
+            break
+        except Exception:  # no such toolkit, or no display
+            continue
+    else:
+        print("(--show: no window can open here; the figures are in the folder)")
+        return
+    for path in sorted(out.glob("*.png")):
+        plt.figure(path.name)
+        plt.imshow(plt.imread(path))
+        plt.axis("off")
+    plt.show()
+
+
+if __name__ == "__main__":
+    main()
