@@ -132,9 +132,9 @@ def boundary_points(shape, n, seed=0):
 # Fitting: sp_sdf's training loop on a 2D point cloud (already in the box [-1, 1]^2).
 
 # sp_sdf.py's defaults, scaled to the plane: fewer, coarser levels and a smaller table
-# (a 2D shape has far less detail than a 3D scan), 2000 + 2000 points a step.
+# (a 2D shape has far less detail than a 3D scan), 1000 + 1000 points a step.
 # The CPU: models this small gain nothing from a GPU.
-SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=2000, iters=400, device="cpu")
+SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=1000, iters=300, device="cpu")
 GRID = 256  # the exact and the learned field are compared on GRID x GRID points
 
 
@@ -375,7 +375,7 @@ def parse_args(argv):
     parser.add_argument("--experiment", choices=["all", *EXPERIMENTS], default="all")
     parser.add_argument("--shape", help="the shape of the losses and sp experiments (--list names them)")
     parser.add_argument("--list", action="store_true", help="list the shapes and stop")
-    parser.add_argument("--iters", type=int, help="training steps of every fit (default: 400 in 2D)")
+    parser.add_argument("--iters", type=int, help="training steps of every fit (default: 300)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="out/playground2d")
     parser.add_argument("--show", action="store_true", help="open the figures in a window at the end")
