@@ -24,6 +24,14 @@ def test_level_resolutions_reach_the_finest_exactly():
     assert all(abs(r - 16 * b ** l) < 1 for l, r in enumerate(res))
 
 
+def random_encoding(**kw):
+    """A float64 3D encoding with a standard normal table, so that every row counts."""
+    enc = sp_sdf.HashEncoding(3, **{**SMALL, **kw}).double()
+    with torch.no_grad():
+        enc.table.normal_()
+    return enc
+
+
 def corner_rows(enc, level, cells):
     """Table rows of the 8 corners of the given integer cells at one level,
     obtained through the encoding's own lookup path (points at cell centres)."""
@@ -70,9 +78,7 @@ def test_forward_matches_a_per_point_reference_on_hashed_levels():
     """The vectorised lookup against a plain loop: per point, per level, the 8
     corners' rows from the uint32 hash (or the dense index), trilinear weights."""
     torch.manual_seed(0)
-    enc = sp_sdf.HashEncoding(3, **SMALL).double()
-    with torch.no_grad():
-        enc.table.normal_()
+    enc = random_encoding()
     x = torch.rand(30, 3, dtype=torch.float64) * 2 - 1
     x[0] = torch.tensor([1.0, -1.0, 0.25])  # on the box's faces
     T, table = enc.table_size, enc.table.detach()
@@ -120,9 +126,7 @@ def test_a_linear_table_is_reproduced_exactly():
 @pytest.mark.parametrize("smoothstep", [False, True])
 def test_encoding_gradcheck_and_gradgradcheck(smoothstep):
     torch.manual_seed(0)
-    enc = sp_sdf.HashEncoding(3, smoothstep=smoothstep, **SMALL).double()
-    with torch.no_grad():
-        enc.table.normal_()
+    enc = random_encoding(smoothstep=smoothstep)
     x = (torch.rand(6, 3, dtype=torch.float64) * 1.8 - 0.9).requires_grad_()
     assert torch.autograd.gradcheck(enc, (x,), eps=1e-7, atol=1e-5)
     assert torch.autograd.gradgradcheck(enc, (x,), eps=1e-7, atol=1e-5)
@@ -167,15 +171,20 @@ def small_settings(**kw):
     return sp_sdf.Settings(**{**SMALL, "hidden": 16, **kw})
 
 
+def perturbed_field(dim=3, scale=0.3, **kw):
+    """A small float64 field away from its initialisation, so that every path matters."""
+    field = sp_sdf.SDFField(small_settings(**kw), dim=dim).double()
+    with torch.no_grad():  # geometric init zeroes the encoding's weights: undo that
+        field.encoding.table.normal_()
+        for p in field.parameters():
+            p.add_(scale * torch.randn_like(p))
+    return field
+
+
 @pytest.mark.parametrize("activation,skip", [("softplus", 0), ("softplus", 2), ("relu", 0)])
 def test_field_gradcheck_and_gradgradcheck(activation, skip):
     torch.manual_seed(0)
-    s = small_settings(activation=activation, layers=2, skip=skip)
-    field = sp_sdf.SDFField(s).double()
-    with torch.no_grad():
-        field.encoding.table.normal_()
-        for p in field.parameters():
-            p.add_(0.1 * torch.randn_like(p))
+    field = perturbed_field(scale=0.1, activation=activation, layers=2, skip=skip)
     x = (torch.rand(5, 3, dtype=torch.float64) * 1.8 - 0.9).requires_grad_()
     assert torch.autograd.gradcheck(field, (x,), eps=1e-7, atol=1e-5)
     if activation == "softplus":  # ReLU's second derivative is zero almost everywhere: still fine,
@@ -186,11 +195,7 @@ def test_sp_gradient_is_taken_at_the_clean_point_through_the_encoding():
     """With SP, f(x) = MLP(x, enc(x + delta)): grad f must include the encoding's path.
     Same delta for every evaluation (same seed), compared with central differences."""
     torch.manual_seed(0)
-    field = sp_sdf.SDFField(small_settings()).double()
-    with torch.no_grad():  # geometric init zeroes the encoding's weights: undo that
-        field.encoding.table.normal_()
-        for p in field.parameters():
-            p.add_(0.3 * torch.randn_like(p))
+    field = perturbed_field()
     x = torch.rand(4, 3, dtype=torch.float64) * 1.6 - 0.8
     x[0] = torch.tensor([0.99, 0.0, -0.99])  # its noisy copy is likely reflected at a wall
     alpha = 0.01
@@ -242,9 +247,7 @@ def test_initial_field_is_a_sphere_sdf(radius, activation):
 @pytest.mark.parametrize("smoothstep", [False, True])
 def test_encoding_jacobian_matches_autograd(smoothstep):
     torch.manual_seed(0)
-    enc = sp_sdf.HashEncoding(3, smoothstep=smoothstep, **SMALL).double()
-    with torch.no_grad():
-        enc.table.normal_()
+    enc = random_encoding(smoothstep=smoothstep)
     x = torch.rand(12, 3, dtype=torch.float64) * 2.4 - 1.2  # some outside the box: clamped, slope 0
     x[0] = torch.tensor([1.0, -1.0, 0.5])  # on the box's faces and on grid vertices
     features, jac = enc(x, jacobian=True)
@@ -259,26 +262,13 @@ def test_encoding_jacobian_matches_autograd(smoothstep):
 def test_field_gradient_matches_autograd_on_a_line_and_in_the_plane(dim):
     """playground2d.py fits 1D and 2D fields with the same code."""
     torch.manual_seed(0)
-    field = sp_sdf.SDFField(small_settings(layers=2), dim=dim).double()
-    with torch.no_grad():
-        field.encoding.table.normal_()
-        for p in field.parameters():
-            p.add_(0.3 * torch.randn_like(p))
+    field = perturbed_field(dim=dim, layers=2)
     x = torch.rand(30, dim, dtype=torch.float64) * 1.9 - 0.95
     torch.manual_seed(1)
     f, grad = sp_sdf.field_and_gradient(field, x, 0.2)
     f_want, grad_want = autograd_gradient(field, x, 0.2, seed=1)
     assert grad.shape == (30, dim) and torch.allclose(f, f_want, atol=1e-12)
     assert torch.allclose(grad, grad_want, atol=1e-7)
-
-
-def perturbed_field(**kw):
-    field = sp_sdf.SDFField(small_settings(**kw)).double()
-    with torch.no_grad():  # geometric init zeroes the encoding's weights: undo that
-        field.encoding.table.normal_()
-        for p in field.parameters():
-            p.add_(0.3 * torch.randn_like(p))
-    return field
 
 
 def autograd_gradient(field, x, alpha, seed, create_graph=False):
