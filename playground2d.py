@@ -21,6 +21,7 @@ pictures of a whole field, and metrics against the exact field. The tour:
 Every 2D fit is measured against the exact SDF (metrics.md).
 """
 import argparse
+import functools
 import sys
 import time
 from pathlib import Path
@@ -149,6 +150,15 @@ def grid_points(n=GRID):
     return np.stack([u.ravel(), v.ravel()], 1)
 
 
+@functools.lru_cache
+def exact_grid(shape, n=GRID):
+    """The exact SDF on the n x n grid, computed once per shape (every panel and every
+    metric of that shape uses it)."""
+    exact = exact_sdf(shape, grid_points(n)).reshape(n, n)
+    exact.setflags(write=False)  # shared by its callers
+    return exact
+
+
 @torch.no_grad()
 def field_on_grid(field, n=GRID):
     return field(torch.from_numpy(grid_points(n)).float()).numpy().reshape(n, n)
@@ -171,7 +181,7 @@ def metrics_2d(shape, values):
     |sdf| itself; back, from 20,000 points spread along the curve); mean |f - sdf| near
     the curve (|sdf| < 0.05) and in the whole box."""
     from scipy.spatial import cKDTree
-    exact = exact_sdf(shape, grid_points(values.shape[0])).reshape(values.shape)
+    exact = exact_grid(shape, values.shape[0])
     inside, truth = values < 0, exact < 0
     iou = (inside & truth).sum() / max((inside | truth).sum(), 1)
     curve = boundary_points(shape, 20_000, seed=1)[0]
@@ -197,7 +207,7 @@ def field_panel(ax, values, shape, title):
     its zero contour in black and the true curve dashed in green."""
     image, ticks = sp_sdf.sdf_image(ax, values)
     axis = np.linspace(-1, 1, values.shape[0])
-    exact = exact_sdf(shape, grid_points(values.shape[0])).reshape(values.shape)
+    exact = exact_grid(shape, values.shape[0])
     ax.contour(axis, axis, exact.T, levels=[0], colors="limegreen", linewidths=1.2, linestyles="--")
     if values.min() < 0 < values.max():
         ax.contour(axis, axis, values.T, levels=[0], colors="black", linewidths=1.2)
