@@ -675,7 +675,7 @@ def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
     diagonal) holds no zero of f: its points take the value of their nearest corner,
     which has the right sign. The eikonal loss (4) keeps |grad f| near
     1; L = lipschitz, and 0 computes every point. Chunks of 2^14 points keep the
-    encoding's index arrays in cache (1.5x faster than 2^16 here)."""
+    encoding's index arrays in cache (1.3x faster than 2^16 here, at 128^3)."""
     device = next(field.parameters()).device
     n, b, h = resolution, block, 2 / (resolution - 1)
 
