@@ -17,7 +17,10 @@ pictures of a whole field, and metrics against the exact field. The tour:
    surface + eikonal, then + off-surface, + normal, + heat, and heat without eikonal
    (the report's Fig. 9).
 3. sp: the SP schedules none / exp / constant / sine on the comb and the nested rings
-   (or --shape), same seed.
+   (or --shape), same seed; and what SP's noisy queries do to a fitted field: their
+   mean is a blurred field.
+4. encoding: what the levels of the hash grid store after fitting the star (or --shape),
+   and one lookup: a point and the corners of its cell.
 Every 2D fit is measured against the exact SDF (metrics.md).
 """
 import argparse
@@ -160,8 +163,14 @@ def exact_grid(shape, n=GRID):
 
 
 @torch.no_grad()
-def field_on_grid(field, n=GRID):
-    return field(torch.from_numpy(grid_points(n)).float()).numpy().reshape(n, n)
+def field_on_grid(field, n=GRID, alpha=0.0, samples=1):
+    """f on the grid; with alpha > 0 the mean of `samples` SP queries of the hash grid
+    at x + alpha * N(0, I), the stochastic estimate of a blurred field."""
+    x = torch.from_numpy(grid_points(n)).float()
+    if alpha == 0:
+        return field(x).numpy().reshape(n, n)
+    f = sum(field(x, sp_sdf.noisy_query(x, alpha)) for _ in range(samples)) / samples
+    return f.numpy().reshape(n, n)
 
 
 def zero_contour(values):
@@ -338,14 +347,22 @@ def experiment_sp(args, out):
     plt = sp_sdf.pyplot()
     rows = []
     for shape in [args.shape] if args.shape else ["comb", "rings"]:
-        fields = {}
+        fields, trained = {}, {}
         for noise in ("none", "exp", "constant", "sine"):
-            s = settings_2d(args, noise=noise)
-            field = fit_2d(shape, s)
-            fields[noise] = field_on_grid(field)
+            trained[noise] = fit_2d(shape, settings_2d(args, noise=noise))
+            fields[noise] = field_on_grid(trained[noise])
             rows.append(dict(experiment="sp", shape=shape, variant=noise, **metrics_2d(shape, fields[noise])))
         panels(fields, shape, out / f"sp-{shape}.png", f"{shape}: the SP schedules, siren loss, same seed")
         print(f"sp-{shape}.png: the learned SDF of {shape!r} with each SP schedule")
+        if shape == (args.shape or "comb"):  # what SP does to the field: blur it
+            field = trained["none"]
+            panels({"f, no noise": fields["none"],
+                    "one query, alpha 0.02": field_on_grid(field, alpha=0.02),
+                    "mean of 32, alpha 0.02": field_on_grid(field, alpha=0.02, samples=32),
+                    "mean of 32, alpha 0.05": field_on_grid(field, alpha=0.05, samples=32)},
+                   shape, out / f"sp-blur-{shape}.png",
+                   f"{shape}, fitted without SP, then queried at x + 1.9 alpha N(0, I)")
+            print(f"sp-blur-{shape}.png: SP's noisy queries average to a blurred field")
     fig, ax = plt.subplots(figsize=(5.5, 3.4), dpi=100)
     for noise in ("exp", "constant", "sine"):
         s = settings_2d(args, noise=noise)
@@ -362,7 +379,44 @@ def experiment_sp(args, out):
     return rows
 
 
-EXPERIMENTS = {"nonunique": experiment_nonunique, "losses": experiment_losses, "sp": experiment_sp}
+def experiment_encoding(args, out):
+    """What the hash grid stores: the first feature of four levels of a fitted shape,
+    the cells of the coarse levels drawn, and one lookup: a point and its cell's corners."""
+    plt = sp_sdf.pyplot()
+    shape = args.shape or "star"
+    field = fit_2d(shape, settings_2d(args))
+    enc = field.encoding
+    with torch.no_grad():
+        features = enc(torch.from_numpy(grid_points()).float()).numpy()  # (GRID^2, L * F)
+    fig, axes = plt.subplots(1, 5, figsize=(15.5, 3.4), dpi=100)
+    for ax, l in zip(axes, [0, 2, enc.n_dense - 1, enc.levels - 1]):
+        res = int(enc.res[l])
+        image = features[:, l * enc.features].reshape(GRID, GRID)
+        v = np.percentile(np.abs(image), 99)  # a few extreme entries would wash out the rest
+        ax.imshow(image.T, origin="lower", extent=(-1, 1, -1, 1), cmap="PuOr", vmin=-v, vmax=v)
+        if res <= 24:
+            for c in np.linspace(-1, 1, res + 1):
+                ax.axhline(c, color="gray", lw=0.4)
+                ax.axvline(c, color="gray", lw=0.4)
+        if l == 2:  # one lookup: the query x and the 2^dim corners it interpolates
+            x = np.array([0.28, 0.46])
+            lower = np.floor((x + 1) / 2 * res) / res * 2 - 1
+            corners = lower + np.array([[0, 0], [0, 1], [1, 0], [1, 1]]) * 2 / res
+            ax.plot(*corners.T, "s", color="black", ms=3.5)
+            ax.plot(*x, "o", color="red", ms=3.5)
+        kind = "dense" if l < enc.n_dense else f"hashed into {enc.table_size} rows"
+        ax.set_title(f"level {l}: {res} x {res} cells, {kind}", fontsize=9)
+    field_panel(axes[-1], field_on_grid(field), shape, "the fitted f")
+    fig.suptitle(f"{shape}: feature 0 of four of the {enc.levels} levels, after fitting", fontsize=10)
+    fig.tight_layout()
+    sp_sdf.write_atomic(out / "encoding-levels.png", lambda tmp: fig.savefig(tmp, format="png"))
+    plt.close(fig)
+    print("encoding-levels.png: what the levels of the hash grid store")
+    return []
+
+
+EXPERIMENTS = {"nonunique": experiment_nonunique, "losses": experiment_losses, "sp": experiment_sp,
+               "encoding": experiment_encoding}
 
 
 def metrics_table(rows):
@@ -383,7 +437,7 @@ def parse_args(argv):
     parser = sp_sdf.ArgumentParser(description=__doc__.split("\n\n")[0].strip(),
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--experiment", choices=["all", *EXPERIMENTS], default="all")
-    parser.add_argument("--shape", help="the shape of the losses and sp experiments (--list names them)")
+    parser.add_argument("--shape", help="the shape of the losses, sp and encoding experiments (--list names them)")
     parser.add_argument("--list", action="store_true", help="list the shapes and stop")
     parser.add_argument("--iters", type=int, help="training steps of every fit (default: 300)")
     parser.add_argument("--seed", type=int, default=0)
@@ -393,7 +447,7 @@ def parse_args(argv):
     if args.shape is not None and args.shape not in SHAPES:
         parser.error(f"--shape {args.shape}: unknown; one of {', '.join(SHAPES)}")
     if args.shape is not None and args.experiment == "nonunique":
-        parser.error("--shape: the nonunique experiment is on a line; the shapes are for losses and sp")
+        parser.error("--shape: the nonunique experiment is on a line; the shapes are for the others")
     if args.iters is not None and args.iters < 1:
         parser.error(f"--iters must be at least 1, got {args.iters}")
     if not 0 <= args.seed < 2 ** 32:

@@ -65,8 +65,8 @@ def test_every_experiment_writes_its_figures_and_table(tmp_path):
     out = tmp_path / "pg"
     pg.main(["--iters", "15", "--out", str(out)])
     pictures = sorted(p.name for p in out.glob("*.png"))
-    assert pictures == ["losses-star.png", "nonunique.png", "sp-comb.png", "sp-rings.png",
-                        "sp-schedules.png"]
+    assert pictures == ["encoding-levels.png", "losses-star.png", "nonunique.png", "sp-blur-comb.png",
+                        "sp-comb.png", "sp-rings.png", "sp-schedules.png"]
     for name in pictures:
         image = matplotlib.image.imread(out / name)
         assert min(image.shape[:2]) > 250 and image[..., :3].std() > 0.05
