@@ -346,16 +346,19 @@ def experiment_losses(args, out):
 def experiment_sp(args, out):
     plt = sp_sdf.pyplot()
     rows = []
-    for shape in [args.shape] if args.shape else ["comb", "rings"]:
-        fields, trained = {}, {}
+    shapes = [args.shape] if args.shape else ["comb", "rings"]
+    for shape in shapes:
+        fields = {}
         for noise in ("none", "exp", "constant", "sine"):
-            trained[noise] = fit_2d(shape, settings_2d(args, noise=noise))
-            fields[noise] = field_on_grid(trained[noise])
+            field = fit_2d(shape, settings_2d(args, noise=noise))
+            fields[noise] = field_on_grid(field)
             rows.append(dict(experiment="sp", shape=shape, variant=noise, **metrics_2d(shape, fields[noise])))
+            if noise == "none":
+                plain = field  # fitted without SP: the blur figure queries it with noise
         panels(fields, shape, out / f"sp-{shape}.png", f"{shape}: the SP schedules, siren loss, same seed")
         print(f"sp-{shape}.png: the learned SDF of {shape!r} with each SP schedule")
-        if shape == (args.shape or "comb"):  # what SP does to the field: blur it
-            field = trained["none"]
+        if shape == shapes[0]:  # what SP does to the field: blur it
+            field = plain
             panels({"f, no noise": fields["none"],
                     "one query, alpha 0.02": field_on_grid(field, alpha=0.02),
                     "mean of 32, alpha 0.02": field_on_grid(field, alpha=0.02, samples=32),

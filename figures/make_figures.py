@@ -17,7 +17,6 @@ import dataclasses
 import json
 import re
 import shlex
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -138,11 +137,12 @@ def table(runs):
     return "\n".join(lines) + "\n"
 
 
-def shrink(path):
-    """Store a figure with a palette of 256 colours: under half the bytes, and to the eye
-    the same picture (the tutorial keeps each PNG under 300 KB)."""
+def shrink(path, to=None):
+    """Store a figure (at `to`, or in its place) with a palette of 256 colours: under half
+    the bytes, and to the eye the same picture (the tutorial keeps each PNG under 300 KB)."""
     from PIL import Image
-    Image.open(path).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
+    image = Image.open(path).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
+    image.save(to or path, optimize=True)
 
 
 def draw(name, commands):
@@ -182,7 +182,7 @@ def fill_tables(tables, path=ROOT / "tutorial.md"):
         pattern = re.compile(rf"(<!-- table {re.escape(name)} -->\n).*?(<!-- end -->)", re.S)
         text, n = pattern.subn(lambda m: m[1] + markdown + m[2], text)
         if n != 1:
-            sys.exit(f"error: tutorial.md has {n} markers for the table {name}, not one")
+            raise sp_sdf.UserError(f"{path.name} has {n} markers for the table {name}, not one")
     sp_sdf.write_atomic(path, lambda tmp: Path(tmp).write_text(text))
 
 
@@ -195,17 +195,22 @@ def parse_args(argv):
 
 def main():
     try:
-        args = parse_args(sys.argv[1:])
+        make(parse_args(sys.argv[1:]))
     except sp_sdf.UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    except subprocess.CalledProcessError as e:  # the command has said why
+        print(f"error: {shlex.join(e.cmd[1:])} failed (exit status {e.returncode})", file=sys.stderr)
+        sys.exit(2)
+
+
+def make(args):
     names = args.only or [*EXPERIMENTS, "playground"]
     tables = {}
     if "playground" in names:
         execute(PLAYGROUND)
         for png in sorted(out_dir(PLAYGROUND).glob("*.png")):
-            shutil.copyfile(png, ROOT / "figures" / f"playground-{png.name}")
-            shrink(ROOT / "figures" / f"playground-{png.name}")
+            shrink(png, ROOT / "figures" / f"playground-{png.name}")
         tables.update(playground_tables())
     experiments = {n: EXPERIMENTS[n] for n in names if n in EXPERIMENTS}
     for command in dict.fromkeys(c for cs in experiments.values() for c in cs.values()):

@@ -91,7 +91,7 @@ def test_make_figures_puts_each_table_between_its_markers(tmp_path):
     make_figures.fill_tables({"x": "| new |\n", "y": "| other |\n"}, doc)
     assert doc.read_text() == ("a\n<!-- table x -->\n| new |\n<!-- end -->\nb\n"
                                "<!-- table y -->\n| other |\n<!-- end -->\n")
-    with pytest.raises(SystemExit):
+    with pytest.raises(sp_sdf.UserError, match="0 markers for the table z"):
         make_figures.fill_tables({"z": "| lost |\n"}, doc)
 
 
