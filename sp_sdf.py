@@ -359,37 +359,24 @@ class HashEncoding(nn.Module):
         return self.levels * self.features
 
     def forward(self, x, jacobian=False):
-        """x: (N, dim) in [-1, 1] (clamped) -> features (N, levels * features), and with
-        jacobian=True also their derivatives d features / dx, (dim, N, levels * features).
-        Arrays below are laid out (level, ..., point): each level's numbers lie together,
-        and every operation runs along long contiguous rows of points."""
+        """x: (N, dim) in [-1, 1] (clamped) -> features (levels * features, N), one column
+        per point, and with jacobian=True also their derivatives d features / dx, (dim,
+        levels * features, N). Arrays are laid out (level, ..., point): each level's
+        numbers lie together, and every operation runs along long rows of points."""
+        x = x.T.contiguous()  # (dim, N): a row per axis, so that the arrays below are rows
         # position in grid units per level and axis, (L, dim, N)
-        p = (x.T.clamp(-1, 1) + 1) / 2 * self.res[:, None, None]
+        p = (x.clamp(-1, 1) + 1) / 2 * self.res[:, None, None]
         # the cell's lower corner: floor(p), but x = 1 exactly stays in the last cell
         lower = torch.minimum(p.detach().floor(), self.res[:, None, None] - 1.0)
         t = p - lower  # position inside the cell, in [0, 1]
-        dt = self.res[:, None, None] / 2 * (x.T.abs() <= 1)  # dt/dx: 0 where the clamp holds x
+        dt = self.res[:, None, None] / 2 * (x.abs() <= 1)  # dt/dx: 0 where the clamp holds x
         if self.smoothstep:
             t, dt = t * t * (3 - 2 * t), dt * 6 * t * (1 - t)
         index = self.corner_index(lower.long())                                   # (L, 2^dim, N)
+        if jacobian and not t.requires_grad:  # training: only the table needs gradients
+            return Interpolate.apply(self.table, index, t, dt)
         values = self.table.index_select(1, index.flatten()).view(-1, *index.shape)  # (F, L, 2^dim, N)
-        # Interpolate one axis at a time: the lerp along axis k pairs the corners that
-        # differ in c_k only (the corner axis holds c_k, c_k+1, ... with c_k slowest)
-        # and halves their number; after dim lerps one value is left. The derivative
-        # along axis k is the difference in that lerp times dt_k/dx, carried through the
-        # later lerps, which are linear.
-        slopes = []
-        for k in range(self.dim):
-            a, b = values.unflatten(2, (2, -1)).unbind(2)                # c_k = 0 and 1
-            tk = t[:, k, None]                                           # (L, 1, N)
-            slopes = [torch.lerp(*s.unflatten(2, (2, -1)).unbind(2), tk) for s in slopes]
-            if jacobian:
-                slopes.append((b - a) * dt[:, k, None])
-            values = torch.lerp(a, b, tk)
-        features = values[:, :, 0].permute(2, 1, 0).flatten(1)              # (N, L * F)
-        if not jacobian:
-            return features
-        return features, torch.stack(slopes)[:, :, :, 0].permute(0, 3, 2, 1).flatten(2)  # (dim, N, L * F)
+        return interpolate(values, t, dt, jacobian)
 
     def corner_index(self, lower):
         """Table row of every corner of the cells with lower corners `lower` (L, dim, N),
@@ -417,6 +404,70 @@ def outer_product(parts, op):
     for k in range(1, parts.shape[1]):  # each step doubles the corners
         out = op(out[:, :, None], parts[:, k, None]).flatten(1, 2)
     return out
+
+
+def interpolate(values, t, dt, jacobian):
+    """The features from the corner values (F, L, 2^dim, N), as (L * F, N), and with
+    jacobian=True their derivatives (dim, L * F, N). Interpolate one axis at a time:
+    the lerp along axis k pairs the corners that differ in c_k only (the corner axis
+    holds c_k, c_k+1, ... with c_k slowest) and halves their number; after dim lerps
+    one value is left. The derivative along axis k is that lerp's difference b - a,
+    carried through the later lerps (they are linear), times dt_k/dx_k."""
+    diffs = []
+    for k in range(t.shape[1]):
+        tk = t[:, k, None]                                           # (L, 1, N)
+        diffs = [torch.lerp(*halves(d), tk) for d in diffs]
+        a, b = halves(values)                                        # c_k = 0 and 1
+        if jacobian:
+            diffs.append(b - a)
+        values = torch.lerp(a, b, tk)
+    features = values[:, :, 0].transpose(0, 1).flatten(0, 1)         # (F, L, N) -> (L * F, N)
+    if not jacobian:
+        return features
+    slopes = torch.stack(diffs)[:, :, :, 0] * dt.transpose(0, 1)[:, None]    # (dim, F, L, N)
+    return features, slopes.transpose(1, 2).flatten(1, 2)
+
+
+def halves(values):
+    """The corners with c_k = 0 and with c_k = 1, c_k the slowest of the corner axis."""
+    return values.unflatten(2, (2, -1)).unbind(2)
+
+
+class Interpolate(torch.autograd.Function):
+    """interpolate() of the table's rows at `index`, with the table's gradient written
+    out. Features and derivatives are linear in the table, so the gradient that arrives
+    at them goes back through the lerps, which are linear too: each lerp
+    v = (1 - t) a + t b hands the gradient g of v to its corners as (1 - t) g and t g,
+    and each difference b - a hands its gradient to them as -g and +g. Expanding one
+    axis at a time doubles the corners until all 2^dim have theirs, which are then
+    added into the corners' rows. This is what autograd would do, without retracing
+    every lerp of the forward pass and stacking its pieces; training calls it, since
+    only the table needs gradients there (x is data)."""
+
+    @staticmethod
+    def forward(ctx, table, index, t, dt):
+        ctx.save_for_backward(index, t, dt)
+        ctx.table_shape = table.shape
+        values = table.index_select(1, index.flatten()).view(-1, *index.shape)
+        return interpolate(values, t, dt, jacobian=True)
+
+    @staticmethod
+    def backward(ctx, g_features, g_slopes):
+        index, t, dt = ctx.saved_tensors
+        L, dim = t.shape[:2]
+        # gradients (L * F, N) -> (F, L, 1, N): one corner, the lerps' result, so far
+        g_values = g_features.unflatten(0, (L, -1)).transpose(0, 1).contiguous()[:, :, None]
+        g_diffs = list(g_slopes.unflatten(1, (L, -1)).transpose(1, 2)[:, :, :, None]
+                       * dt.transpose(0, 1)[:, None, :, None])     # slope_k = diff_k * dt_k
+        sign = torch.tensor([[-1.0], [1.0]], dtype=t.dtype, device=t.device)  # b - a
+        for k in range(dim):  # undo the lerps along axis 0, 1, ...: corners c_0, c_1, ... added
+            w = torch.stack([1 - t[:, k], t[:, k]], 1)[:, None]   # (L, 1, 2, N): (1 - t_k, t_k)
+            g_values = (w * g_values[:, :, :, None]).addcmul_(g_diffs[k][:, :, :, None], sign)
+            g_values = g_values.flatten(2, 3)
+            g_diffs[k + 1:] = [(w * g[:, :, :, None]).flatten(2, 3) for g in g_diffs[k + 1:]]
+        g_table = torch.zeros(ctx.table_shape, dtype=g_values.dtype, device=g_values.device)
+        g_table.index_add_(1, index.flatten(), g_values.flatten(1))
+        return g_table, None, None, None
 
 
 # ----------------------------------------------------------------------------
@@ -463,35 +514,40 @@ class SDFField(nn.Module):
         from the MLP's backward pass by hand and d enc/dx from the encoding. These are
         ordinary operations, so the losses that depend on grad f need only first
         derivatives of them; autograd's create_graph=True would instead differentiate
-        its own backward pass, which costs more."""
+        its own backward pass, which costs more. Inside, points lie along the last axis,
+        as in the encoding: the input of point n is column n."""
         q, dq = (x, None) if noisy is None else noisy
         if not gradient:
-            return self.mlp(torch.cat([x, self.encoding(q)], -1))
-        enc, d_enc = self.encoding(q, jacobian=True)                    # d_enc: (dim, N, E)
+            return self.mlp(torch.cat([x.T, self.encoding(q)]))
+        enc, d_enc = self.encoding(q, jacobian=True)                 # (E, N), (dim, E, N)
         if dq is not None:
-            d_enc = d_enc * dq.T[:, :, None]
-        f, df = self.mlp(torch.cat([x, enc], -1), backward=True)        # df: (N, dim + E)
-        return f, df[:, :self.dim] + (d_enc * df[:, self.dim:]).sum(-1).T
+            d_enc = d_enc * dq.T[:, None, :]
+        f, df = self.mlp(torch.cat([x.T, enc]), backward=True)      # df: (dim + E, N)
+        grad = df[:self.dim] + (d_enc * df[self.dim:]).sum(1)          # (dim, N)
+        # to (N, dim) by a copy, whose backward is a copy too: a .T view would hand the
+        # losses (and their gradient, the backward pass) arrays that run across rows,
+        # which made the step 5% slower here
+        return f, torch.stack(tuple(grad), 1)
 
     def mlp(self, inp, backward=False):
-        """The MLP on its input (N, width); with backward=True also df/d input, by
-        backpropagation: delta = df/dh goes back through h' = act(W h + b) as
-        delta <- (delta * act'(W h + b)) W."""
+        """The MLP on its input (width, N), one column per point: h <- act(W h + b);
+        with backward=True also df/d input, by backpropagation: delta = df/dh goes
+        back through each layer as delta <- W^T (delta * act'(W h + b))."""
         h, pre = inp, []
         for l, layer in enumerate(self.hidden):
             if l + 1 == self.skip:
-                h = torch.cat([h, inp], -1) / math.sqrt(2)
-            pre.append(layer(h))
+                h = torch.cat([h, inp]) / math.sqrt(2)
+            pre.append(torch.addmm(layer.bias[:, None], layer.weight, h))
             h = self.act(pre[-1])
-        f = self.out(h).squeeze(-1)
+        f = torch.addmm(self.out.bias[:, None], self.out.weight, h)[0]
         if not backward:
             return f
-        delta, d_skip = self.out.weight.expand(len(inp), -1), 0
+        delta, d_skip = self.out.weight.T, 0
         for l in reversed(range(len(self.hidden))):
-            delta = (delta * self.act_slope(pre[l])) @ self.hidden[l].weight
+            delta = self.hidden[l].weight.T @ (delta * self.act_slope(pre[l]))
             if l + 1 == self.skip:  # the layer's input was concat(h, inp) / sqrt(2)
                 delta = delta / math.sqrt(2)
-                delta, d_skip = delta[:, :-inp.shape[1]], delta[:, -inp.shape[1]:]
+                delta, d_skip = delta[:-len(inp)], delta[-len(inp):]
         return f, delta + d_skip
 
     def act_slope(self, z):
@@ -614,6 +670,11 @@ def train(cloud: PointCloud, s: Settings, progress=True):
     """Fit a field to the cloud; return it and the per-step log rows."""
     from tqdm import tqdm
     device = pick_device(s.device)
+    # Far from the surface Softplus(beta=100) and its slope underflow below 1e-38 into
+    # subnormal numbers, which CPUs compute with many times slower; they are zeros for
+    # the fit, so let the CPU treat them as zeros (PyTorch sets this for the calling
+    # thread; measured here, 8% of a step with 2 threads, 16% with 1).
+    torch.set_flush_denormal(True)
     torch.manual_seed(s.seed)
     field = SDFField(s, dim=cloud.points.shape[1]).to(device)  # 3, or 2 in playground2d.py
     points = torch.from_numpy(cloud.points).to(device)

@@ -9,7 +9,10 @@
    and grad f by autograd with create_graph=True (so the losses need a double
    backward). Both start from the same weights and see the same batches; the
    script checks that they compute the same loss and gradient, then alternates
-   them and prints the median ms/step of each and the ratio.
+   them and prints the median ms/step of each and the ratio. sp_sdf runs as
+   sp_sdf.train() runs it, with subnormal numbers flushed to zero; the other runs
+   as written, and once more with the same setting, for the ratio that is left
+   when only the formulation differs.
 2. Evaluating the field on a 128^3 and a 256^3 grid.
 3. Peak resident memory of meshing at 512^3, and the time from launching
    `python sp_sdf.py cloud.xyz` with a 100k-point cloud to its first training step,
@@ -129,7 +132,8 @@ def check_same_step(s, points, normals, alpha):
     print(f"same loss and gradient from both implementations (loss {sum(t1.values()):.6g})")
 
 
-def time_steps(step, field, opt, points, normals, s, alpha, n):
+def time_steps(step, field, opt, points, normals, s, alpha, n, flush):
+    torch.set_flush_denormal(flush)
     t0 = time.perf_counter()
     for _ in range(n):
         step(field, opt, points, normals, s, alpha)
@@ -145,20 +149,22 @@ def bench_training(reps=5, steps=3):
     torch.manual_seed(0)
     ours = sp_sdf.SDFField(s)
     ref = StraightforwardField(ours)
-    runs = [("sp_sdf", sp_sdf.training_step, ours, sp_sdf.make_optimizer(ours, s)),
-            ("straightforward", straightforward_step, ref, straightforward_adam(ref, s))]
-    for _, step, field, opt in runs:  # warm up
-        time_steps(step, field, opt, points, normals, s, alpha, 1)
+    ref_opt = straightforward_adam(ref, s)
+    runs = [("sp_sdf", sp_sdf.training_step, ours, sp_sdf.make_optimizer(ours, s), True),
+            ("straightforward", straightforward_step, ref, ref_opt, False),
+            ("  same, flushed", straightforward_step, ref, ref_opt, True)]
+    for _, step, field, opt, flush in runs:  # warm up
+        time_steps(step, field, opt, points, normals, s, alpha, 1, flush)
     ms = {name: [] for name, *_ in runs}
-    for _ in range(reps):  # alternate, so that both see the same machine load
-        for name, step, field, opt in runs:
-            ms[name].append(time_steps(step, field, opt, points, normals, s, alpha, steps))
-    a, b = (statistics.median(ms[name]) for name, *_ in runs)
+    for _ in range(reps):  # alternate, so that all see the same machine load
+        for name, step, field, opt, flush in runs:
+            ms[name].append(time_steps(step, field, opt, points, normals, s, alpha, steps, flush))
+    a, b, c = (statistics.median(ms[name]) for name, *_ in runs)
     print(f"training step, batch {s.batch} + {s.batch}, {reps} x {steps} steps each, median:")
-    print(f"  sp_sdf           {a:7.0f} ms/step   (runs: {', '.join(f'{v:.0f}' for v in ms['sp_sdf'])})")
-    print(f"  straightforward  {b:7.0f} ms/step   (runs: "
-          f"{', '.join(f'{v:.0f}' for v in ms['straightforward'])})")
-    print(f"  ratio            {b / a:7.1f}x")
+    for name, *_ in runs:
+        print(f"  {name:17s}{statistics.median(ms[name]):7.0f} ms/step   "
+              f"(runs: {', '.join(f'{v:.0f}' for v in ms[name])})")
+    print(f"  ratio            {b / a:7.1f}x   (subnormals flushed in both: {c / a:.1f}x)")
 
 
 def bench_grid():

@@ -97,7 +97,7 @@ def test_forward_matches_a_per_point_reference_on_hashed_levels():
                 w = math.prod(f if c else 1 - f for f, c in zip(frac, corner))
                 want[n, level] += w * table[:, start + row]
         start += (r + 1) ** 3 if dense else T
-    assert torch.allclose(enc(x).view(30, enc.levels, 2), want, atol=1e-12)
+    assert torch.allclose(enc(x).T.reshape(30, enc.levels, 2), want, atol=1e-12)  # (E, N) columns
 
 
 def test_a_linear_table_is_reproduced_exactly():
@@ -118,7 +118,7 @@ def test_a_linear_table_is_reproduced_exactly():
     x = torch.rand(500, 3, dtype=torch.float64) * 2 - 1
     x[0] = 1.0  # the far corner of the box
     x[1] = -1.0
-    got = enc(x).view(-1, enc.levels, 2)
+    got = enc(x).T.reshape(-1, enc.levels, 2)
     want = (x @ a.T + b)[:, None, :].expand_as(got)
     assert torch.allclose(got, want, atol=1e-12)
 
@@ -152,7 +152,7 @@ def test_encoding_in_2d():
                 enc.table[:, start + i + j * (r + 1)] = 2 * (i / r * 2 - 1) - (j / r * 2 - 1) + 0.5
             start += (r + 1) ** 2
     x = torch.rand(100, 2, dtype=torch.float64) * 2 - 1
-    assert torch.allclose(enc(x), (2 * x[:, 0] - x[:, 1] + 0.5)[:, None].expand(-1, 3), atol=1e-12)
+    assert torch.allclose(enc(x), (2 * x[:, 0] - x[:, 1] + 0.5)[None].expand(3, -1), atol=1e-12)
 
 
 def test_gradient_is_not_zero_on_grid_vertices():
@@ -251,11 +251,34 @@ def test_encoding_jacobian_matches_autograd(smoothstep):
     x = torch.rand(12, 3, dtype=torch.float64) * 2.4 - 1.2  # some outside the box: clamped, slope 0
     x[0] = torch.tensor([1.0, -1.0, 0.5])  # on the box's faces and on grid vertices
     features, jac = enc(x, jacobian=True)
-    full = torch.autograd.functional.jacobian(enc, x)  # (N, E, N, 3): each point's block
-    want = torch.stack([full[n, :, n, :] for n in range(len(x))]).permute(2, 0, 1)
-    assert torch.allclose(features, enc(x)) and jac.shape == (3, 12, enc.out_dim)
+    full = torch.autograd.functional.jacobian(enc, x)  # (E, N, N, 3): each point's block
+    want = torch.stack([full[:, n, n, :] for n in range(len(x))], 1).permute(2, 0, 1)
+    assert torch.allclose(features, enc(x)) and jac.shape == (3, enc.out_dim, 12)
     assert torch.allclose(jac, want, atol=1e-10)
-    assert (jac[:, (x.abs() > 1).any(1)] == 0).any() and jac.abs().max() > 1
+    assert (jac[:, :, (x.abs() > 1).any(1)] == 0).any() and jac.abs().max() > 1
+
+
+@pytest.mark.parametrize("dim,smoothstep", [(3, False), (3, True), (2, False), (1, False)])
+def test_table_gradient_written_out_matches_autograd(dim, smoothstep):
+    """Training takes the table's gradient from Interpolate.backward(); autograd,
+    retracing the forward pass (x requiring a gradient makes the encoding use plain
+    autograd), must find the same for any gradients arriving at features and Jacobian."""
+    torch.manual_seed(0)
+    log2_table = {1: 5, 2: 8, 3: 9}[dim]  # dense and hashed levels in every dimension
+    enc = sp_sdf.HashEncoding(dim, levels=5, features=3, log2_table=log2_table, base_res=2, finest_res=40,
+                              smoothstep=smoothstep).double()
+    assert 0 < enc.n_dense < enc.levels
+    with torch.no_grad():
+        enc.table.normal_()
+    x = torch.rand(64, dim, dtype=torch.float64) * 2.2 - 1.1  # some clamped at the walls
+    features, jac = enc(x, jacobian=True)
+    assert features.grad_fn.name() == "InterpolateBackward"  # the written-out path
+    g_features, g_jac = torch.randn_like(features), torch.randn_like(jac)
+    (ours,) = torch.autograd.grad((features * g_features).sum() + (jac * g_jac).sum(), enc.table)
+    features, jac = enc(x.clone().requires_grad_(), jacobian=True)
+    assert features.grad_fn.name() != "InterpolateBackward"
+    (want,) = torch.autograd.grad((features * g_features).sum() + (jac * g_jac).sum(), enc.table)
+    assert want.abs().max() > 1 and torch.allclose(ours, want, atol=1e-12)
 
 
 @pytest.mark.parametrize("dim", [1, 2])
