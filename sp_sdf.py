@@ -375,8 +375,7 @@ class HashEncoding(nn.Module):
         index = self.corner_index(lower.long())                                   # (L, 2^dim, N)
         if jacobian and not t.requires_grad:  # training: only the table needs gradients
             return Interpolate.apply(self.table, index, t, dt)
-        values = self.table.index_select(1, index.flatten()).view(-1, *index.shape)  # (F, L, 2^dim, N)
-        return interpolate(values, t, dt, jacobian)
+        return interpolate(corner_values(self.table, index), t, dt, jacobian)
 
     def corner_index(self, lower):
         """Table row of every corner of the cells with lower corners `lower` (L, dim, N),
@@ -404,6 +403,12 @@ def outer_product(parts, op):
     for k in range(1, parts.shape[1]):  # each step doubles the corners
         out = op(out[:, :, None], parts[:, k, None]).flatten(1, 2)
     return out
+
+
+def corner_values(table, index):
+    """The table's rows at the corners' indices (L, 2^dim, N), in one gather for all
+    levels: (F, L, 2^dim, N)."""
+    return table.index_select(1, index.flatten()).view(-1, *index.shape)
 
 
 def interpolate(values, t, dt, jacobian):
@@ -448,8 +453,7 @@ class Interpolate(torch.autograd.Function):
     def forward(ctx, table, index, t, dt):
         ctx.save_for_backward(index, t, dt)
         ctx.table_shape = table.shape
-        values = table.index_select(1, index.flatten()).view(-1, *index.shape)
-        return interpolate(values, t, dt, jacobian=True)
+        return interpolate(corner_values(table, index), t, dt, jacobian=True)
 
     @staticmethod
     def backward(ctx, g_features, g_slopes):
