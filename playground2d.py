@@ -390,11 +390,11 @@ def experiment_encoding(args, out):
     field = fit_2d(shape, settings_2d(args))
     enc = field.encoding
     with torch.no_grad():
-        features = enc(torch.from_numpy(grid_points()).float()).numpy()  # (L * F, GRID^2)
+        features = enc(torch.from_numpy(grid_points()).float()).numpy()  # (F * L, GRID^2)
     fig, axes = plt.subplots(1, 5, figsize=(15.5, 3.4), dpi=100)
     for ax, l in zip(axes, [0, 2, enc.n_dense - 1, enc.levels - 1]):
         res = int(enc.res[l])
-        image = features[l * enc.features].reshape(GRID, GRID)
+        image = features[l].reshape(GRID, GRID)  # feature 0 of level l
         v = np.percentile(np.abs(image), 99)  # a few extreme entries would wash out the rest
         ax.imshow(image.T, origin="lower", extent=(-1, 1, -1, 1), cmap="PuOr", vmin=-v, vmax=v)
         if res <= 24:

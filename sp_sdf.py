@@ -359,10 +359,11 @@ class HashEncoding(nn.Module):
         return self.levels * self.features
 
     def forward(self, x, jacobian=False):
-        """x: (N, dim) in [-1, 1] (clamped) -> features (levels * features, N), one column
-        per point, and with jacobian=True also their derivatives d features / dx, (dim,
-        levels * features, N). Arrays are laid out (level, ..., point): each level's
-        numbers lie together, and every operation runs along long rows of points."""
+        """x: (N, dim) in [-1, 1] (clamped) -> features (features * levels, N), one column
+        per point (feature f of level l in row f * levels + l), and with jacobian=True also
+        their derivatives d features / dx, (dim, features * levels, N). Arrays are laid out
+        (..., level, ..., point): each level's numbers lie together, and every operation
+        runs along long rows of points."""
         x = x.T.contiguous()  # (dim, N): a row per axis, so that the arrays below are rows
         # position in grid units per level and axis, (L, dim, N)
         p = (x.clamp(-1, 1) + 1) / 2 * self.res[:, None, None]
@@ -389,8 +390,9 @@ class HashEncoding(nn.Module):
         d = self.n_dense
         base = (lower[:d] * self.stride[:d, :, None]).sum(1) + self.offset[:d, None]  # (d, N)
         dense = base[:, None, :] + self.corner_step[:, :, None]
-        coord = torch.stack([lower[d:], lower[d:] + 1], 2)                # (L - d, dim, 2, N)
-        hashed = outer_product(coord * self.primes[:, None, None], torch.bitwise_xor)
+        h = lower[d:] * self.primes[:, None]                                # i_k prime_k
+        # (i_k + 1) prime_k = i_k prime_k + prime_k: one product per axis, not two
+        hashed = outer_product(torch.stack([h, h + self.primes[:, None]], 2), torch.bitwise_xor)
         hashed.bitwise_and_(self.table_size - 1).add_(self.offset[d:, None, None])
         return torch.cat([dense, hashed])
 
@@ -407,13 +409,14 @@ def outer_product(parts, op):
 
 def corner_values(table, index):
     """The table's rows at the corners' indices (L, 2^dim, N), in one gather for all
-    levels: (F, L, 2^dim, N)."""
-    return table.index_select(1, index.flatten()).view(-1, *index.shape)
+    levels and features: (F, L, 2^dim, N). (torch.gather runs on both cores; index_select
+    along the rows ran on one, 1.6x slower here.)"""
+    return table.gather(1, index.flatten().expand(len(table), -1)).view(-1, *index.shape)
 
 
 def interpolate(values, t, dt, jacobian):
-    """The features from the corner values (F, L, 2^dim, N), as (L * F, N), and with
-    jacobian=True their derivatives (dim, L * F, N). Interpolate one axis at a time:
+    """The features from the corner values (F, L, 2^dim, N), as (F * L, N), and with
+    jacobian=True their derivatives (dim, F * L, N). Interpolate one axis at a time:
     the lerp along axis k pairs the corners that differ in c_k only (the corner axis
     holds c_k, c_k+1, ... with c_k slowest) and halves their number; after dim lerps
     one value is left. The derivative along axis k is that lerp's difference b - a,
@@ -426,11 +429,11 @@ def interpolate(values, t, dt, jacobian):
         if jacobian:
             diffs.append(b - a)
         values = torch.lerp(a, b, tk)
-    features = values[:, :, 0].transpose(0, 1).flatten(0, 1)         # (F, L, N) -> (L * F, N)
+    features = values[:, :, 0].flatten(0, 1)                          # (F, L, N) -> (F * L, N)
     if not jacobian:
         return features
     slopes = torch.stack(diffs)[:, :, :, 0] * dt.transpose(0, 1)[:, None]    # (dim, F, L, N)
-    return features, slopes.transpose(1, 2).flatten(1, 2)
+    return features, slopes.flatten(1, 2)
 
 
 def halves(values):
@@ -445,9 +448,10 @@ class Interpolate(torch.autograd.Function):
     v = (1 - t) a + t b hands the gradient g of v to its corners as (1 - t) g and t g,
     and each difference b - a hands its gradient to them as -g and +g. Expanding one
     axis at a time doubles the corners until all 2^dim have theirs, which are then
-    added into the corners' rows. This is what autograd would do, without retracing
-    every lerp of the forward pass and stacking its pieces; training calls it, since
-    only the table needs gradients there (x is data)."""
+    added into the corners' rows (scatter_add, the gather's mirror image). This is what
+    autograd would do, without retracing every lerp of the forward pass and stacking
+    its pieces; training calls it, since only the table needs gradients there (x is
+    data)."""
 
     @staticmethod
     def forward(ctx, table, index, t, dt):
@@ -459,19 +463,31 @@ class Interpolate(torch.autograd.Function):
     def backward(ctx, g_features, g_slopes):
         index, t, dt = ctx.saved_tensors
         L, dim = t.shape[:2]
-        # gradients (L * F, N) -> (F, L, 1, N): one corner, the lerps' result, so far
-        g_values = g_features.unflatten(0, (L, -1)).transpose(0, 1).contiguous()[:, :, None]
-        g_diffs = list(g_slopes.unflatten(1, (L, -1)).transpose(1, 2)[:, :, :, None]
+        # gradients (F * L, N) -> (F, L, 1, N): one corner, the lerps' result, so far
+        g_values = g_features.unflatten(0, (-1, L))[:, :, None]
+        g_diffs = list(g_slopes.unflatten(1, (-1, L))[:, :, :, None]
                        * dt.transpose(0, 1)[:, None, :, None])     # slope_k = diff_k * dt_k
-        sign = torch.tensor([[-1.0], [1.0]], dtype=t.dtype, device=t.device)  # b - a
         for k in range(dim):  # undo the lerps along axis 0, 1, ...: corners c_0, c_1, ... added
-            w = torch.stack([1 - t[:, k], t[:, k]], 1)[:, None]   # (L, 1, 2, N): (1 - t_k, t_k)
-            g_values = (w * g_values[:, :, :, None]).addcmul_(g_diffs[k][:, :, :, None], sign)
-            g_values = g_values.flatten(2, 3)
-            g_diffs[k + 1:] = [(w * g[:, :, :, None]).flatten(2, 3) for g in g_diffs[k + 1:]]
+            tk = t[:, k, None]                                             # (L, 1, N)
+            g_values = undo_lerp(g_values, tk, g_diffs[k])
+            g_diffs[k + 1:] = [undo_lerp(g, tk) for g in g_diffs[k + 1:]]
         g_table = torch.zeros(ctx.table_shape, dtype=g_values.dtype, device=g_values.device)
-        g_table.index_add_(1, index.flatten(), g_values.flatten(1))
+        g_table.scatter_add_(1, index.flatten().expand(len(g_table), -1), g_values.flatten(1))
         return g_table, None, None, None
+
+
+def undo_lerp(g, t, g_diff=None):
+    """The gradients of a lerp's ends, from the gradient g (..., C, N) of its result
+    v = a + t (b - a) and, if given, g_diff of its difference b - a: b receives
+    t g + g_diff and a the rest, g - t g - g_diff. Returned as (..., 2C, N), with a
+    and b of each pair side by side (the new corner axis the fastest). Both are written
+    straight into that array (out=): 40% faster here than a broadcast product of the
+    weights (1 - t, t) followed by an in-place add."""
+    out = g.new_empty(*g.shape[:-1], 2, g.shape[-1])
+    b = out.select(-2, 1)
+    torch.mul(g, t, out=b) if g_diff is None else torch.addcmul(g_diff, g, t, out=b)
+    torch.sub(g, b, out=out.select(-2, 0))
+    return out.flatten(-3, -2)
 
 
 # ----------------------------------------------------------------------------
@@ -524,10 +540,11 @@ class SDFField(nn.Module):
         if not gradient:
             return self.mlp(torch.cat([x.T, self.encoding(q)]))
         enc, d_enc = self.encoding(q, jacobian=True)                 # (E, N), (dim, E, N)
-        if dq is not None:
-            d_enc = d_enc * dq.T[:, None, :]
         f, df = self.mlp(torch.cat([x.T, enc]), backward=True)      # df: (dim + E, N)
-        grad = df[:self.dim] + (d_enc * df[self.dim:]).sum(1)          # (dim, N)
+        grad_q = (d_enc * df[self.dim:]).sum(1)   # the encoding's part, (dim, N), w.r.t. q
+        if dq is not None:  # q moves with x axis by axis, so dq/dx scales each component
+            grad_q = grad_q * dq.T
+        grad = df[:self.dim] + grad_q
         # to (N, dim) by a copy, whose backward is a copy too: a .T view would hand the
         # losses (and their gradient, the backward pass) arrays that run across rows,
         # which made the step 5% slower here
@@ -719,9 +736,21 @@ def training_step(field, opt, points, normals, s: Settings, alpha):
     terms = loss_terms(s, f, grad, None if normals is None else normals[pick], s.batch)
     opt.zero_grad(set_to_none=True)
     sum(terms.values()).backward()
-    torch.nn.utils.clip_grad_norm_(field.parameters(), 1.0)  # as the official SP code
+    clip_gradient(field.parameters(), 1.0)  # as the official SP code
     opt.step()
     return {name: term.item() for name, term in terms.items()}
+
+
+def clip_gradient(parameters, max_norm):
+    """Scale the whole gradient (all parameters together) down to length max_norm if it
+    is longer: what torch.nn.utils.clip_grad_norm_ computes, with the squared lengths
+    as dot products, which read the table's 12M numbers twice as fast as norm() here.
+    (Here the gradient is always longer: its length is in the thousands.)"""
+    grads = [p.grad for p in parameters if p.grad is not None]
+    norm = torch.stack([g.flatten().dot(g.flatten()) for g in grads]).sum().sqrt()
+    scale = (max_norm / (norm + 1e-6)).clamp(max=1)
+    for g in grads:
+        g.mul_(scale)
 
 
 # ----------------------------------------------------------------------------

@@ -71,7 +71,7 @@ class StraightforwardField(nn.Module):
             for k in range(3):
                 weight = weight * torch.where(self.corners[:, k] == 1, t[:, None, k], 1 - t[:, None, k])
             features.append((weight[..., None] * table[index]).sum(1))
-        return torch.cat(features, -1)
+        return torch.stack(features, -1).flatten(1)  # sp_sdf's order: feature f of level l at f * L + l
 
     def forward(self, x, x_encoding):
         inp = torch.cat([x, self.encode(x_encoding)], -1)

@@ -97,7 +97,8 @@ def test_forward_matches_a_per_point_reference_on_hashed_levels():
                 w = math.prod(f if c else 1 - f for f, c in zip(frac, corner))
                 want[n, level] += w * table[:, start + row]
         start += (r + 1) ** 3 if dense else T
-    assert torch.allclose(enc(x).T.reshape(30, enc.levels, 2), want, atol=1e-12)  # (E, N) columns
+    # (E, N) columns, feature f of level l in row f * levels + l
+    assert torch.allclose(enc(x).T.reshape(30, 2, enc.levels).transpose(1, 2), want, atol=1e-12)
 
 
 def test_a_linear_table_is_reproduced_exactly():
@@ -118,7 +119,7 @@ def test_a_linear_table_is_reproduced_exactly():
     x = torch.rand(500, 3, dtype=torch.float64) * 2 - 1
     x[0] = 1.0  # the far corner of the box
     x[1] = -1.0
-    got = enc(x).T.reshape(-1, enc.levels, 2)
+    got = enc(x).T.reshape(-1, 2, enc.levels).transpose(1, 2)  # (N, levels, features)
     want = (x @ a.T + b)[:, None, :].expand_as(got)
     assert torch.allclose(got, want, atol=1e-12)
 

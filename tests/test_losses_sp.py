@@ -135,3 +135,27 @@ def test_reflection_slope_is_the_derivative_of_the_fold():
     fd = (sp_sdf.reflect_into_box(x + eps)[0] - sp_sdf.reflect_into_box(x - eps)[0]) / (2 * eps)
     assert torch.allclose(slope, fd, atol=1e-6)
     assert (slope == -1).any() and (slope == 1).any()
+
+
+@pytest.mark.parametrize("scale", [10.0, 1e-3])
+def test_clip_gradient_matches_torch_above_and_below_the_limit(scale):
+    """clip_gradient() against torch.nn.utils.clip_grad_norm_ and against the length
+    computed in float64: one length for all parameters together, scaled to max_norm only
+    when longer. One gradient is a transposed view, which must be scaled in place too."""
+    torch.manual_seed(0)
+    ours = [torch.nn.Parameter(torch.randn(n)) for n in ((3, 5), (7,), (2, 5000), (4, 6))]
+    for p in ours:
+        p.grad = torch.randn(p.shape[::-1]).T if p.dim() == 2 and p.shape[0] == 4 else torch.randn_like(p)
+        p.grad.mul_(scale)
+    assert not ours[-1].grad.is_contiguous()
+    theirs = [torch.nn.Parameter(p.detach().clone()) for p in ours]
+    for q, p in zip(theirs, ours):
+        q.grad = p.grad.clone()
+    before = math.sqrt(sum((p.grad.double() ** 2).sum().item() for p in ours))
+    sp_sdf.clip_gradient(ours, 2.0)
+    torch.nn.utils.clip_grad_norm_(theirs, 2.0)
+    after = math.sqrt(sum((p.grad.double() ** 2).sum().item() for p in ours))
+    assert (before > 2.0) == (scale > 1)
+    assert math.isclose(after, min(before, 2.0), rel_tol=1e-5)
+    for p, q in zip(ours, theirs):
+        assert torch.allclose(p.grad, q.grad, rtol=1e-5, atol=0)
