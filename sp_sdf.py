@@ -32,6 +32,7 @@ References
 """
 import argparse
 import csv
+import ctypes
 import dataclasses
 import itertools
 import json
@@ -696,6 +697,7 @@ def train(cloud: PointCloud, s: Settings, progress=True):
     # the fit, so let the CPU treat them as zeros (PyTorch sets this for the calling
     # thread; measured here, 8% of a step with 2 threads, 16% with 1).
     torch.set_flush_denormal(True)
+    keep_freed_memory()
     torch.manual_seed(s.seed)
     field = SDFField(s, dim=cloud.points.shape[1]).to(device)  # 3, or 2 in playground2d.py
     points = torch.from_numpy(cloud.points).to(device)
@@ -712,6 +714,24 @@ def train(cloud: PointCloud, s: Settings, progress=True):
         if step % 10 == 0 or step == s.iters - 1:
             bar.set_postfix(loss=f"{log[-1]['total']:.3g}", alpha=f"{alpha:.3g}")
     return field, log
+
+
+def keep_freed_memory():
+    """Let the C library keep the memory a training step frees, for the next step. Every
+    step allocates and frees the same big arrays: the table's 48 MB gradient, 20 MB of
+    corner features, ... glibc, the C library of Linux, hands blocks above 32 MB back to
+    the OS when they are freed, and trims the heap when its top is free; the next step
+    then gets fresh pages, which the OS zeroes one 4 kB page at a time on first touch:
+    18k page faults a step, 15-20% of the step's time here. Serving every block from
+    the heap and never trimming it removes them (the memory stays with the process
+    until it ends). Other C libraries (macOS, Windows) are left as they are."""
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return
+    M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's malloc.h
+    mallopt(M_MMAP_THRESHOLD, 2 ** 30)  # blocks up to 1 GB from the heap
+    mallopt(M_TRIM_THRESHOLD, 2 ** 31 - 1)  # and freed memory kept for reuse
 
 
 def make_optimizer(field, s: Settings):

@@ -141,6 +141,9 @@ def time_steps(step, field, opt, points, normals, s, alpha, n, flush):
 
 
 def bench_training(reps=5, steps=3):
+    # as sp_sdf.train() does; the setting is the C library's, for the whole process, so
+    # the straightforward step runs with it too
+    sp_sdf.keep_freed_memory()
     s = sp_sdf.Settings(noise="exp")
     cloud = sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", s)
     points, normals = torch.from_numpy(cloud.points), torch.from_numpy(cloud.normals)
