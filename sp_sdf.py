@@ -486,7 +486,10 @@ def undo_lerp(g, t, g_diff=None):
     weights (1 - t, t) followed by an in-place add."""
     out = g.new_empty(*g.shape[:-1], 2, g.shape[-1])
     b = out.select(-2, 1)
-    torch.mul(g, t, out=b) if g_diff is None else torch.addcmul(g_diff, g, t, out=b)
+    if g_diff is None:
+        torch.mul(g, t, out=b)
+    else:
+        torch.addcmul(g_diff, g, t, out=b)
     torch.sub(g, b, out=out.select(-2, 0))
     return out.flatten(-3, -2)
 
