@@ -387,15 +387,20 @@ class HashEncoding(nn.Module):
         from the lower corner. Hashed levels store it at xor_k i_k * prime_k mod T; xor
         does not distribute over +, so every corner is hashed. The products stay below
         2^49 in int64 (coordinates <= 2^16), so their low 32 bits are the uint32 products
-        of tiny-cuda-nn; T is a power of two, so 'mod T' keeps the low log2(T) bits."""
+        of tiny-cuda-nn; T is a power of two, so 'mod T' keeps the low log2(T) bits. xor
+        acts bit by bit, so those bits can be kept before the xor: the corners' values
+        are then below T <= 2^24, and int32 halves the bytes the xor writes (1-3% of a
+        training step here). Both kinds of level are written into one array."""
         d = self.n_dense
+        index = lower.new_empty(self.levels, 2 ** self.dim, lower.shape[-1])
         base = (lower[:d] * self.stride[:d, :, None]).sum(1) + self.offset[:d, None]  # (d, N)
-        dense = base[:, None, :] + self.corner_step[:, :, None]
+        torch.add(base[:, None, :], self.corner_step[:, :, None], out=index[:d])
         h = lower[d:] * self.primes[:, None]                                # i_k prime_k
         # (i_k + 1) prime_k = i_k prime_k + prime_k: one product per axis, not two
-        hashed = outer_product(torch.stack([h, h + self.primes[:, None]], 2), torch.bitwise_xor)
-        hashed.bitwise_and_(self.table_size - 1).add_(self.offset[d:, None, None])
-        return torch.cat([dense, hashed])
+        parts = torch.stack([h, h + self.primes[:, None]], 2).bitwise_and_(self.table_size - 1)
+        hashed = outer_product(parts.int(), torch.bitwise_xor)
+        torch.add(hashed, self.offset[d:, None, None], out=index[d:])
+        return index
 
 
 def outer_product(parts, op):
