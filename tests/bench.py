@@ -13,6 +13,8 @@
    sp_sdf.train() runs it, with subnormal numbers flushed to zero; the other runs
    as written, and once more with the same setting, for the ratio that is left
    when only the formulation differs.
+   Then how much of sp_sdf's step the size of the hash table costs (the same step with
+   a small table, alternated with the default one).
 2. Evaluating the field on a 128^3 and a 256^3 grid.
 3. Peak resident memory of meshing at 512^3, and the time from launching
    `python sp_sdf.py cloud.xyz` with a 100k-point cloud to its first training step,
@@ -170,6 +172,33 @@ def bench_training(reps=5, steps=3):
     print(f"  ratio            {b / a:7.1f}x   (subnormals flushed in both: {c / a:.1f}x)")
 
 
+def bench_table_share(reps=5, steps=3, small=14):
+    """How much of sp_sdf's step the size of the hash table costs: the same step with
+    2^small table entries per level instead of the default 2^19 (a different model,
+    timed only for this), the two alternated. What the small table saves is the work
+    that scales with the table: zeroing its gradient, clipping, Adam over every entry,
+    and the lookups and their gradients missing the CPU's caches more often."""
+    s = sp_sdf.Settings(noise="exp")
+    cloud = sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", s)
+    runs = []
+    for log2 in (s.log2_table, small):
+        s = sp_sdf.Settings(noise="exp", log2_table=log2)
+        torch.manual_seed(0)
+        field = sp_sdf.SDFField(s)
+        runs.append((log2, field, sp_sdf.make_optimizer(field, s), s))
+    points, normals = torch.from_numpy(cloud.points), torch.from_numpy(cloud.normals)
+    alpha = sp_sdf.sp_alpha(0, runs[0][3])
+    ms = {log2: [] for log2, *_ in runs}
+    for rep in range(reps + 1):  # the first round warms up
+        for log2, field, opt, s in runs:
+            t = time_steps(sp_sdf.training_step, field, opt, points, normals, s, alpha, steps, True)
+            if rep:
+                ms[log2].append(t)
+    (big, a), (little, b) = ((k, statistics.median(v)) for k, v in ms.items())
+    print(f"sp_sdf's step with 2^{big} / 2^{little} table entries per level: {a:.0f} / {b:.0f} ms "
+          f"(median of {reps}): the table's size costs {a - b:.0f} ms, {(a - b) / a:.0%} of the step")
+
+
 def bench_grid():
     """Grid evaluation of a field fitted to the creature for a while (its surface, not
     the initial sphere's, decides how much of the grid lies near the zero set)."""
@@ -237,5 +266,6 @@ if __name__ == "__main__":
     sys.stdout.reconfigure(line_buffering=True)  # in order with the child processes' lines
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     bench_training()
+    bench_table_share()
     bench_grid()
     bench_processes()
