@@ -142,6 +142,19 @@ def time_steps(step, field, opt, points, normals, s, alpha, n, flush):
     return (time.perf_counter() - t0) / n * 1000
 
 
+def alternate(runs, reps, steps):
+    """Time each run (a function of the number of steps, giving ms/step) once to warm
+    up, then all of them in turn, reps times, so that all see the same machine load.
+    Returns each run's reps times."""
+    for run in runs.values():
+        run(1)
+    ms = {name: [] for name in runs}
+    for _ in range(reps):
+        for name, run in runs.items():
+            ms[name].append(run(steps))
+    return ms
+
+
 def bench_training(reps=5, steps=3):
     # as sp_sdf.train() does; the setting is the C library's, for the whole process, so
     # the straightforward step runs with it too
@@ -155,20 +168,18 @@ def bench_training(reps=5, steps=3):
     ours = sp_sdf.SDFField(s)
     ref = StraightforwardField(ours)
     ref_opt = straightforward_adam(ref, s)
-    runs = [("sp_sdf", sp_sdf.training_step, ours, sp_sdf.make_optimizer(ours, s), True),
-            ("straightforward", straightforward_step, ref, ref_opt, False),
-            ("  same, flushed", straightforward_step, ref, ref_opt, True)]
-    for _, step, field, opt, flush in runs:  # warm up
-        time_steps(step, field, opt, points, normals, s, alpha, 1, flush)
-    ms = {name: [] for name, *_ in runs}
-    for _ in range(reps):  # alternate, so that all see the same machine load
-        for name, step, field, opt, flush in runs:
-            ms[name].append(time_steps(step, field, opt, points, normals, s, alpha, steps, flush))
-    a, b, c = (statistics.median(ms[name]) for name, *_ in runs)
+
+    def run(step, field, opt, flush):
+        return lambda n: time_steps(step, field, opt, points, normals, s, alpha, n, flush)
+
+    runs = {"sp_sdf": run(sp_sdf.training_step, ours, sp_sdf.make_optimizer(ours, s), True),
+            "straightforward": run(straightforward_step, ref, ref_opt, False),
+            "  same, flushed": run(straightforward_step, ref, ref_opt, True)}
+    ms = alternate(runs, reps, steps)
+    a, b, c = (statistics.median(v) for v in ms.values())
     print(f"training step, batch {s.batch} + {s.batch}, {reps} x {steps} steps each, median:")
-    for name, *_ in runs:
-        print(f"  {name:17s}{statistics.median(ms[name]):7.0f} ms/step   "
-              f"(runs: {', '.join(f'{v:.0f}' for v in ms[name])})")
+    for name, v in ms.items():
+        print(f"  {name:17s}{statistics.median(v):7.0f} ms/step   (runs: {', '.join(f'{t:.0f}' for t in v)})")
     print(f"  ratio            {b / a:7.1f}x   (subnormals flushed in both: {c / a:.1f}x)")
 
 
@@ -178,22 +189,19 @@ def bench_table_share(reps=5, steps=3, small=14):
     timed only for this), the two alternated. What the small table saves is the work
     that scales with the table: zeroing its gradient, clipping, Adam over every entry,
     and the lookups and their gradients missing the CPU's caches more often."""
-    s = sp_sdf.Settings(noise="exp")
-    cloud = sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", s)
-    runs = []
-    for log2 in (s.log2_table, small):
+    default = sp_sdf.Settings(noise="exp")
+    cloud = sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", default)
+    points, normals = torch.from_numpy(cloud.points), torch.from_numpy(cloud.normals)
+    alpha = sp_sdf.sp_alpha(0, default)
+
+    def run(log2):  # a field and optimizer with 2^log2 entries per level, and its timer
         s = sp_sdf.Settings(noise="exp", log2_table=log2)
         torch.manual_seed(0)
         field = sp_sdf.SDFField(s)
-        runs.append((log2, field, sp_sdf.make_optimizer(field, s), s))
-    points, normals = torch.from_numpy(cloud.points), torch.from_numpy(cloud.normals)
-    alpha = sp_sdf.sp_alpha(0, runs[0][3])
-    ms = {log2: [] for log2, *_ in runs}
-    for rep in range(reps + 1):  # the first round warms up
-        for log2, field, opt, s in runs:
-            t = time_steps(sp_sdf.training_step, field, opt, points, normals, s, alpha, steps, True)
-            if rep:
-                ms[log2].append(t)
+        opt = sp_sdf.make_optimizer(field, s)
+        return lambda n: time_steps(sp_sdf.training_step, field, opt, points, normals, s, alpha, n, True)
+
+    ms = alternate({log2: run(log2) for log2 in (default.log2_table, small)}, reps, steps)
     (big, a), (little, b) = ((k, statistics.median(v)) for k, v in ms.items())
     print(f"sp_sdf's step with 2^{big} / 2^{little} table entries per level: {a:.0f} / {b:.0f} ms "
           f"(median of {reps}): the table's size costs {a - b:.0f} ms, {(a - b) / a:.0%} of the step")
