@@ -105,7 +105,16 @@ class Settings:
     # the field
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
-    log2_table: int = knob(19, "log2 of the hash-table entries per level", ge=4, le=24)
+    # 2^16 table entries per level, not the official code's 2^19 (--preset paper restores
+    # it). At this budget the larger table fitted no better: default runs, seeds 0-2, mean
+    # Chamfer with 2^19 / 2^17 / 2^16 entries: creature 0.0063 / 0.0064 / 0.0054, knot
+    # 0.0092 / 0.0092 / 0.0082, cage 0.0132 / 0.0124 / 0.0126, the Stanford bunny 0.0044 /
+    # 0.0055 / 0.0049 (the creature's three seeds alone span 0.0048-0.0074 with 2^19), and
+    # the pictures showed the same ears, legs and blobs. At 2^16 the table, its gradient
+    # and Adam's two averages (28 MB, not 190) fit in a CPU's cache: a step is 30% faster
+    # here, as fast as with 2^14, and the default run trains in 45 s instead of 60.
+    log2_table: int = knob(16, "log2 of the hash-table entries per level (the official code: 19)",
+                           ge=4, le=24)
     base_res: int = knob(16, "grid resolution of the coarsest level", ge=1)
     finest_res: int = knob(2048, "grid resolution of the finest level", ge=1, le=2 ** 16)
     smoothstep: bool = knob(False, "interpolate with smoothstep t^2(3-2t), which makes grad f continuous")
@@ -159,7 +168,8 @@ SCHEDULE_PRESETS = {
     "constant": dict(alpha=0.02, sp_frac=1 / 3),
     "sine": dict(alpha=0.4, sp_frac=0.5),
 }
-PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4)
+PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
+                    log2_table=19)
 
 
 def check_knob(f, value):
@@ -329,7 +339,7 @@ class HashEncoding(nn.Module):
     """
     PRIMES = (1, 2654435761, 805459861)
 
-    def __init__(self, dim=3, levels=16, features=2, log2_table=19, base_res=16,
+    def __init__(self, dim=3, levels=16, features=2, log2_table=16, base_res=16,
                  finest_res=2048, smoothstep=False):
         super().__init__()
         growth = math.exp((math.log(finest_res) - math.log(base_res)) / max(levels - 1, 1))
@@ -351,8 +361,8 @@ class HashEncoding(nn.Module):
         self.register_buffer("corner_step", self.stride[:self.n_dense] @ corners.T, persistent=False)
         # The table is stored as F planes of rows, (F, rows): adding the gradients back
         # into a plane is several times faster on a CPU than into rows of F numbers
-        # (measured here: 26 against 120 ms for one step's scatter). [2] initialises it
-        # uniformly in +-1e-4, so the encoding starts near zero.
+        # (measured here with 2^19 entries: 26 against 120 ms for one step's scatter).
+        # [2] initialises it uniformly in +-1e-4, so the encoding starts near zero.
         self.table = nn.Parameter(torch.empty(features, sum(sizes)).uniform_(-1e-4, 1e-4))
 
     @property
@@ -726,11 +736,12 @@ def train(cloud: PointCloud, s: Settings, progress=True):
 
 def keep_freed_memory():
     """Let the C library keep the memory a training step frees, for the next step. Every
-    step allocates and frees the same big arrays: the table's 48 MB gradient, 20 MB of
-    corner features, ... glibc, the C library of Linux, hands blocks above 32 MB back to
-    the OS when they are freed, and trims the heap when its top is free; the next step
-    then gets fresh pages, which the OS zeroes one 4 kB page at a time on first touch:
-    18k page faults a step, 15-20% of the step's time here. Serving every block from
+    step allocates and frees the same big arrays: 20 MB of corner indices, 20 MB of
+    corner values, the table's gradient, ... glibc, the C library of Linux, hands large
+    blocks back to the OS when they are freed, and trims the heap when its top is free;
+    the next step then gets fresh pages, which the OS zeroes one 4 kB page at a time on
+    first touch: 5-10k page faults a step, 5-10% of the step's time here (with the
+    official code's 2^19 table 15k, 15-20%). Serving every block from
     the heap and never trimming it removes them (the memory stays with the process
     until it ends). Other C libraries (macOS, Windows) are left as they are."""
     try:
@@ -745,7 +756,7 @@ def keep_freed_memory():
 def make_optimizer(field, s: Settings):
     """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still
     move; the table and the MLP have their own learning rates. fused: one pass over
-    the table's 12M numbers instead of a dozen (6x faster on a CPU)."""
+    the table's 1.8M numbers instead of a dozen (6x faster on a CPU)."""
     device = field.encoding.table.device
     mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
     return torch.optim.Adam([dict(params=[field.encoding.table], lr=s.lr_table),
@@ -772,8 +783,8 @@ def training_step(field, opt, points, normals, s: Settings, alpha):
 def clip_gradient(parameters, max_norm):
     """Scale the whole gradient (all parameters together) down to length max_norm if it
     is longer: what torch.nn.utils.clip_grad_norm_ computes, with the squared lengths
-    as dot products, which read the table's 12M numbers twice as fast as norm() here.
-    (Here the gradient is always longer: its length is in the thousands.)"""
+    as dot products, which read the table's 1.8M numbers twice as fast as norm() here.
+    (Here the gradient is always longer: its length is in the hundreds or thousands.)"""
     grads = [p.grad for p in parameters if p.grad is not None]
     norm = torch.stack([g.flatten().dot(g.flatten()) for g in grads]).sum().sqrt()
     scale = (max_norm / (norm + 1e-6)).clamp(max=1)

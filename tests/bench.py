@@ -13,8 +13,8 @@
    sp_sdf.train() runs it, with subnormal numbers flushed to zero; the other runs
    as written, and once more with the same setting, for the ratio that is left
    when only the formulation differs.
-   Then how much of sp_sdf's step the size of the hash table costs (the same step with
-   a small table, alternated with the default one).
+   Then what the official code's larger hash table would cost (the same step with
+   2^19 instead of 2^16 entries per level, alternated with the default one).
 2. Evaluating the field on a 128^3 and a 256^3 grid.
 3. Peak resident memory of meshing at 512^3, and the time from launching
    `python sp_sdf.py cloud.xyz` with a 100k-point cloud to its first training step,
@@ -183,12 +183,12 @@ def bench_training(reps=5, steps=3):
     print(f"  ratio            {b / a:7.1f}x   (subnormals flushed in both: {c / a:.1f}x)")
 
 
-def bench_table_share(reps=5, steps=3, small=14):
-    """How much of sp_sdf's step the size of the hash table costs: the same step with
-    2^small table entries per level instead of the default 2^19 (a different model,
-    timed only for this), the two alternated. What the small table saves is the work
-    that scales with the table: zeroing its gradient, clipping, Adam over every entry,
-    and the lookups and their gradients missing the CPU's caches more often."""
+def bench_table_share(reps=5, steps=3, big=19):
+    """How much the official code's table would cost: the same step with 2^big table
+    entries per level instead of the default 2^16, the two alternated. What the big
+    table adds is the work that scales with the table: zeroing its gradient, clipping,
+    Adam over every entry, and the lookups and their gradients missing the CPU's caches
+    more often (the small table and its Adam state fit in them)."""
     default = sp_sdf.Settings(noise="exp")
     cloud = sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", default)
     points, normals = torch.from_numpy(cloud.points), torch.from_numpy(cloud.normals)
@@ -201,10 +201,10 @@ def bench_table_share(reps=5, steps=3, small=14):
         opt = sp_sdf.make_optimizer(field, s)
         return lambda n: time_steps(sp_sdf.training_step, field, opt, points, normals, s, alpha, n, True)
 
-    ms = alternate({log2: run(log2) for log2 in (default.log2_table, small)}, reps, steps)
-    (big, a), (little, b) = ((k, statistics.median(v)) for k, v in ms.items())
-    print(f"sp_sdf's step with 2^{big} / 2^{little} table entries per level: {a:.0f} / {b:.0f} ms "
-          f"(median of {reps}): the table's size costs {a - b:.0f} ms, {(a - b) / a:.0%} of the step")
+    ms = alternate({log2: run(log2) for log2 in (default.log2_table, big)}, reps, steps)
+    (little, a), (large, b) = ((k, statistics.median(v)) for k, v in ms.items())
+    print(f"sp_sdf's step with 2^{little} (default) / 2^{large} table entries per level: {a:.0f} / {b:.0f} ms "
+          f"(median of {reps}): the larger table costs {b - a:.0f} ms, {b / a - 1:.0%} more")
 
 
 def bench_grid():

@@ -224,25 +224,31 @@ def test_sp_gradient_is_taken_at_the_clean_point_through_the_encoding():
 
 @pytest.mark.parametrize("radius,activation", [(0.5, "softplus"), (0.3, "softplus"), (0.5, "relu")])
 def test_initial_field_is_a_sphere_sdf(radius, activation):
-    """Geometric initialisation is exact only in expectation over the random
-    hidden weights; at width 64 the zero set is a sphere to within ~0.1 on average
-    (0.3 at worst): a blob of the right size and sign, a fine start for training."""
-    torch.manual_seed(0)
-    field = sp_sdf.SDFField(sp_sdf.Settings(init_radius=radius, activation=activation))
-    rays = torch.nn.functional.normalize(torch.randn(300, 3), dim=1)
+    """Geometric initialisation is exact only in expectation over the random hidden
+    weights, so average the fields of 8 initialisations: along 300 rays from the
+    centre their mean is the sphere's SDF r - radius to within 0.05 on average (0.025
+    measured), crosses zero once, near the radius, with slope ~1. A single field is a
+    blob of the right size and sign, off by about 0.1 on average (at most 0.16 in 16
+    seeds measured), a fine start for training."""
+    rays = torch.nn.functional.normalize(torch.randn(300, 3, generator=torch.Generator().manual_seed(1)), dim=1)
     r = torch.linspace(0.05, 1, 96)
-    with torch.no_grad():
-        f = field((rays[:, None, :] * r[None, :, None]).reshape(-1, 3)).view(300, -1)
     d = r[None, :] - radius  # the sphere's SDF along each ray
-    err = (f - d).abs()
-    assert err.mean() < 0.1, err.mean()
-    # each ray crosses zero once, near the radius; the slope along the ray is ~1
+    fields = []
+    for seed in range(8):
+        torch.manual_seed(seed)
+        field = sp_sdf.SDFField(sp_sdf.Settings(init_radius=radius, activation=activation))
+        with torch.no_grad():
+            fields.append(field((rays[:, None, :] * r[None, :, None]).reshape(-1, 3)).view(300, -1))
+    fields = torch.stack(fields)
+    assert ((fields - d).abs().mean((1, 2)) < 0.2).all()
+    f = fields.mean(0)
+    assert (f - d).abs().mean() < 0.05, (f - d).abs().mean()
     crossings = (torch.sign(f[:, 1:]) != torch.sign(f[:, :-1])).sum(1)
     assert (crossings == 1).all()
     zero = r[(f < 0).sum(1)]
-    assert (zero - radius).abs().max() < 0.3 and (zero - radius).abs().mean() < 0.12
+    assert (zero - radius).abs().max() < 0.12
     slope = (f[:, -1] - f[:, 48]) / (r[-1] - r[48])
-    assert 0.7 < slope.mean() < 1.2
+    assert ((0.75 < slope) & (slope < 1.25)).all()
 
 
 @pytest.mark.parametrize("smoothstep", [False, True])
