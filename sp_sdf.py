@@ -69,8 +69,8 @@ class Settings:
     iters: int = knob(500, "training steps (the report: 500)", ge=1)
     batch: int = knob(10_000, "surface points per step; as many off-surface points are drawn "
                               "uniformly in [-1,1]^3 (the report: 250,000 on a GPU)", ge=1)
-    # Learning rates, chosen on the creature (500 steps, 10k + 10k points, SP exp; Chamfer
-    # at 128^3): table/MLP 1e-2/1e-3 gave 0.0103 with a blob on the back, 3e-3/1e-3 0.0070,
+    # Learning rates, chosen on the creature (500 steps, 10k + 10k points, SP exp, the 2^19
+    # table then; Chamfer at 128^3): table/MLP 1e-2/1e-3 gave 0.0103 with a blob on the back, 3e-3/1e-3 0.0070,
     # 1e-3/1e-3 0.0069 but 5 pieces, 3e-3/3e-3 0.0074 with a rough tail. (The official
     # code's 1e-4 suits its 8000 steps of 250k points, not 500 steps of 10k.)
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
@@ -106,13 +106,17 @@ class Settings:
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
     # 2^16 table entries per level, not the official code's 2^19 (--preset paper restores
-    # it). At this budget the larger table fitted no better: default runs, seeds 0-2, mean
-    # Chamfer with 2^19 / 2^17 / 2^16 entries: creature 0.0063 / 0.0064 / 0.0054, knot
-    # 0.0092 / 0.0092 / 0.0082, cage 0.0132 / 0.0124 / 0.0126, the Stanford bunny 0.0044 /
-    # 0.0055 / 0.0049 (the creature's three seeds alone span 0.0048-0.0074 with 2^19), and
-    # the pictures showed the same ears, legs and blobs. At 2^16 the table, its gradient
-    # and Adam's two averages (28 MB, not 190) fit in a CPU's cache: a step is 30% faster
-    # here, as fast as with 2^14, and the default run trains in 45 s instead of 60.
+    # it). With the default 500 steps of 10k + 10k points the larger table fitted no better
+    # beyond the spread between seeds: default runs, seeds 0-2, mean Chamfer (at 256^3)
+    # with 2^19 / 2^17 / 2^16 entries: creature 0.0063 / 0.0064 / 0.0054, knot 0.0092 /
+    # 0.0092 / 0.0082, cage 0.0132 / 0.0124 / 0.0126, and the Stanford bunny (a mesh, not
+    # shipped) 0.0044 / 0.0055 / 0.0049; the creature's three seeds alone span 0.0048-0.0074
+    # with 2^19. The pictures showed the same ears, legs and blobs. With 2^16 the table,
+    # its gradient and Adam's two averages are 29 MB instead of 195: 7x fewer numbers to
+    # zero, clip and update, and they stay in the CPU's caches (here streaming reads run at
+    # 40 GB/s up to about 64 MB, at half that beyond). A step took 93 ms against 92 with
+    # 2^14 and 134 with 2^19 (alternated in one process), and the default run trains in
+    # 45 s instead of 60.
     log2_table: int = knob(16, "log2 of the hash-table entries per level (the official code: 19)",
                            ge=4, le=24)
     base_res: int = knob(16, "grid resolution of the coarsest level", ge=1)

@@ -183,9 +183,9 @@ def bench_training(reps=5, steps=3):
     print(f"  ratio            {b / a:7.1f}x   (subnormals flushed in both: {c / a:.1f}x)")
 
 
-def bench_table_share(reps=5, steps=3, big=19):
+def bench_table_size(reps=5, steps=3, big=19):
     """How much the official code's table would cost: the same step with 2^big table
-    entries per level instead of the default 2^16, the two alternated. What the big
+    entries per level instead of the default (2^16), the two alternated. What the big
     table adds is the work that scales with the table: zeroing its gradient, clipping,
     Adam over every entry, and the lookups and their gradients missing the CPU's caches
     more often (the small table and its Adam state fit in them)."""
@@ -274,6 +274,6 @@ if __name__ == "__main__":
     sys.stdout.reconfigure(line_buffering=True)  # in order with the child processes' lines
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     bench_training()
-    bench_table_share()
+    bench_table_size()
     bench_grid()
     bench_processes()

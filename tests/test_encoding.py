@@ -226,21 +226,25 @@ def test_sp_gradient_is_taken_at_the_clean_point_through_the_encoding():
 def test_initial_field_is_a_sphere_sdf(radius, activation):
     """Geometric initialisation is exact only in expectation over the random hidden
     weights, so average the fields of 8 initialisations: along 300 rays from the
-    centre their mean is the sphere's SDF r - radius to within 0.05 on average (0.025
+    centre their mean is the sphere's SDF r - radius to within 0.05 on average (0.024
     measured), crosses zero once, near the radius, with slope ~1. A single field is a
-    blob of the right size and sign, off by about 0.1 on average (at most 0.16 in 16
-    seeds measured), a fine start for training."""
-    rays = torch.nn.functional.normalize(torch.randn(300, 3, generator=torch.Generator().manual_seed(1)), dim=1)
+    blob of the right size and sign, off by about 0.1 on average (at most 0.12 in these
+    8 seeds), a fine start for training. The table is small and fixed here: it draws
+    its random numbers before the MLP, so its size would change the seeds' weights."""
+    rng = torch.Generator().manual_seed(1)
+    rays = torch.nn.functional.normalize(torch.randn(300, 3, generator=rng), dim=1)
     r = torch.linspace(0.05, 1, 96)
     d = r[None, :] - radius  # the sphere's SDF along each ray
     fields = []
     for seed in range(8):
         torch.manual_seed(seed)
-        field = sp_sdf.SDFField(sp_sdf.Settings(init_radius=radius, activation=activation))
+        field = sp_sdf.SDFField(sp_sdf.Settings(init_radius=radius, activation=activation, log2_table=10))
+        assert (field.hidden[0].weight[:, 3:] == 0).all()  # the encoding adds nothing yet
         with torch.no_grad():
             fields.append(field((rays[:, None, :] * r[None, :, None]).reshape(-1, 3)).view(300, -1))
     fields = torch.stack(fields)
-    assert ((fields - d).abs().mean((1, 2)) < 0.2).all()
+    each = (fields - d).abs().mean((1, 2))
+    assert (each < 0.2).all(), each
     f = fields.mean(0)
     assert (f - d).abs().mean() < 0.05, (f - d).abs().mean()
     crossings = (torch.sign(f[:, 1:]) != torch.sign(f[:, :-1])).sum(1)
