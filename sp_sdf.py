@@ -70,9 +70,9 @@ class Settings:
     batch: int = knob(10_000, "surface points per step; as many off-surface points are drawn "
                               "uniformly in [-1,1]^3 (the report: 250,000 on a GPU)", ge=1)
     # Learning rates, chosen on the creature (500 steps, 10k + 10k points, SP exp, the 2^19
-    # table then; Chamfer at 128^3): table/MLP 1e-2/1e-3 gave 0.0103 with a blob on the back, 3e-3/1e-3 0.0070,
-    # 1e-3/1e-3 0.0069 but 5 pieces, 3e-3/3e-3 0.0074 with a rough tail. (The official
-    # code's 1e-4 suits its 8000 steps of 250k points, not 500 steps of 10k.)
+    # table then; Chamfer at 128^3): table/MLP 1e-2/1e-3 gave 0.0103 with a blob on the
+    # back, 3e-3/1e-3 0.0070, 1e-3/1e-3 0.0069 but 5 pieces, 3e-3/3e-3 0.0074 with a rough
+    # tail. (The official code's 1e-4 suits its 8000 steps of 250k points, not 500 of 10k.)
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
     lr_table: float = knob(3e-3, "Adam learning rate of the hash table: each entry sees few "
                                  "points per step, so it takes larger steps than the MLP", gt=0)
@@ -745,9 +745,9 @@ def keep_freed_memory():
     blocks back to the OS when they are freed, and trims the heap when its top is free;
     the next step then gets fresh pages, which the OS zeroes one 4 kB page at a time on
     first touch: 5-10k page faults a step, 5-10% of the step's time here (with the
-    official code's 2^19 table 15k, 15-20%). Serving every block from
-    the heap and never trimming it removes them (the memory stays with the process
-    until it ends). Other C libraries (macOS, Windows) are left as they are."""
+    official code's 2^19 table 15k, 15-20%). Serving every block from the heap and never
+    trimming it removes them (the memory stays with the process until it ends). Other
+    C libraries (macOS, Windows) are left as they are."""
     try:
         mallopt = ctypes.CDLL("libc.so.6").mallopt
     except (OSError, AttributeError):

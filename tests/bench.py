@@ -142,6 +142,12 @@ def time_steps(step, field, opt, points, normals, s, alpha, n, flush):
     return (time.perf_counter() - t0) / n * 1000
 
 
+def creature_data(s):
+    """The creature's points and normals as tensors, and alpha at the first step of s."""
+    cloud = sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", s)
+    return torch.from_numpy(cloud.points), torch.from_numpy(cloud.normals), sp_sdf.sp_alpha(0, s)
+
+
 def alternate(runs, reps, steps):
     """Time each run (a function of the number of steps, giving ms/step) once to warm
     up, then all of them in turn, reps times, so that all see the same machine load.
@@ -160,9 +166,7 @@ def bench_training(reps=5, steps=3):
     # the straightforward step runs with it too
     sp_sdf.keep_freed_memory()
     s = sp_sdf.Settings(noise="exp")
-    cloud = sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", s)
-    points, normals = torch.from_numpy(cloud.points), torch.from_numpy(cloud.normals)
-    alpha = sp_sdf.sp_alpha(0, s)
+    points, normals, alpha = creature_data(s)
     check_same_step(s, points, normals, alpha)
     torch.manual_seed(0)
     ours = sp_sdf.SDFField(s)
@@ -190,9 +194,7 @@ def bench_table_size(reps=5, steps=3, big=19):
     Adam over every entry, and the lookups and their gradients missing the CPU's caches
     more often (the small table and its Adam state fit in them)."""
     default = sp_sdf.Settings(noise="exp")
-    cloud = sp_sdf.load_input(ROOT / "shapes" / "creature.xyz", default)
-    points, normals = torch.from_numpy(cloud.points), torch.from_numpy(cloud.normals)
-    alpha = sp_sdf.sp_alpha(0, default)
+    points, normals, alpha = creature_data(default)
 
     def run(log2):  # a field and optimizer with 2^log2 entries per level, and its timer
         s = sp_sdf.Settings(noise="exp", log2_table=log2)

@@ -238,7 +238,8 @@ def test_initial_field_is_a_sphere_sdf(radius, activation):
     fields = []
     for seed in range(8):
         torch.manual_seed(seed)
-        field = sp_sdf.SDFField(sp_sdf.Settings(init_radius=radius, activation=activation, log2_table=10))
+        s = sp_sdf.Settings(init_radius=radius, activation=activation, log2_table=10)
+        field = sp_sdf.SDFField(s)
         assert (field.hidden[0].weight[:, 3:] == 0).all()  # the encoding adds nothing yet
         with torch.no_grad():
             fields.append(field((rays[:, None, :] * r[None, :, None]).reshape(-1, 3)).view(300, -1))
