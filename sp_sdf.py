@@ -401,10 +401,12 @@ class HashEncoding(nn.Module):
         from the lower corner. Hashed levels store it at xor_k i_k * prime_k mod T; xor
         does not distribute over +, so every corner is hashed. The products stay below
         2^49 in int64 (coordinates <= 2^16), so their low 32 bits are the uint32 products
-        of tiny-cuda-nn; T is a power of two, so 'mod T' keeps the low log2(T) bits. xor
-        acts bit by bit, so those bits can be kept before the xor: the corners' values
-        are then below T <= 2^24, and int32 halves the bytes the xor writes (1-3% of a
-        training step here). Both kinds of level are written into one array."""
+        of tiny-cuda-nn; T is a power of two, so 'mod T' keeps the low log2(T) bits, and
+        as xor acts bit by bit they can be kept before the xor, on the 2 * dim parts
+        rather than the 2^dim corners. Both kinds of level are written into one
+        preallocated array, the hashed corners by their last xor (xoring them in int32
+        into an array of their own and adding the offsets from there into this one made
+        a training step 3% slower here)."""
         d = self.n_dense
         index = lower.new_empty(self.levels, 2 ** self.dim, lower.shape[-1])
         base = (lower[:d] * self.stride[:d, :, None]).sum(1) + self.offset[:d, None]  # (d, N)
@@ -412,19 +414,22 @@ class HashEncoding(nn.Module):
         h = lower[d:] * self.primes[:, None]                                # i_k prime_k
         # (i_k + 1) prime_k = i_k prime_k + prime_k: one product per axis, not two
         parts = torch.stack([h, h + self.primes[:, None]], 2).bitwise_and_(self.table_size - 1)
-        hashed = outer_product(parts.int(), torch.bitwise_xor)
-        torch.add(hashed, self.offset[d:, None, None], out=index[d:])
+        xor_corners(parts, out=index[d:])
+        index[d:] += self.offset[d:, None, None]
         return index
 
 
-def outer_product(parts, op):
-    """Combine per-axis choices into per-corner values: parts (L, dim, 2, N) holds, for
-    each axis k, the value of choosing c_k = 0 or 1; the result (L, 2^dim, N) is
-    op(part_0[c_0], part_1[c_1], ...) for every corner c (c_0 the slowest)."""
-    out = parts[:, 0]
-    for k in range(1, parts.shape[1]):  # each step doubles the corners
-        out = op(out[:, :, None], parts[:, k, None]).flatten(1, 2)
-    return out
+def xor_corners(parts, out):
+    """The hash of every corner from per-axis parts: parts (L, dim, 2, N) holds, for each
+    axis k, the part of choosing c_k = 0 or 1; out (L, 2^dim, N) receives
+    part_0[c_0] ^ part_1[c_1] ^ ... for every corner c (c_0 the slowest). An outer
+    product with xor for the product: starting from one corner holding 0 (0 ^ v = v),
+    each axis doubles the corners, the last one straight into out."""
+    L, dim, _, N = parts.shape
+    corners = parts.new_zeros(L, 1, N)
+    for k in range(dim - 1):
+        corners = torch.bitwise_xor(corners[:, :, None], parts[:, k, None]).flatten(1, 2)
+    torch.bitwise_xor(corners[:, :, None], parts[:, -1, None], out=out.unflatten(1, (-1, 2)))
 
 
 def corner_values(table, index):
@@ -564,10 +569,11 @@ class SDFField(nn.Module):
             return self.mlp(torch.cat([x.T, self.encoding(q)]))
         enc, d_enc = self.encoding(q, jacobian=True)                 # (E, N), (dim, E, N)
         f, df = self.mlp(torch.cat([x.T, enc]), backward=True)      # df: (dim + E, N)
-        grad_q = (d_enc * df[self.dim:]).sum(1)   # the encoding's part, (dim, N), w.r.t. q
+        df_x, df_enc = df.split([self.dim, len(enc)])
+        grad_q = (d_enc * df_enc).sum(1)          # the encoding's part, (dim, N), w.r.t. q
         if dq is not None:  # q moves with x axis by axis, so dq/dx scales each component
             grad_q = grad_q * dq.T
-        grad = df[:self.dim] + grad_q
+        grad = df_x + grad_q
         # to (N, dim) by a copy, whose backward is a copy too: a .T view would hand the
         # losses (and their gradient, the backward pass) arrays that run across rows,
         # which made the step 5% slower here

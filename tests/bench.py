@@ -1,18 +1,19 @@
 """Speed benchmark of sp_sdf.py (not a test: pytest does not collect it).
 
-    python tests/bench.py            # about 4 minutes on a 2-core CPU
+    python tests/bench.py            # about 2 minutes on a 2-core CPU
 
 1. The training step of the default model (10k surface + 10k off-surface points,
    SP on, siren loss), against a straightforward implementation of the same model
    written below the way most tutorials write it: a Python loop over the levels,
    one table lookup per level, corner weights as a product of per-axis factors,
    and grad f by autograd with create_graph=True (so the losses need a double
-   backward). Both start from the same weights and see the same batches; the
-   script checks that they compute the same loss and gradient, then alternates
-   them and prints the median ms/step of each and the ratio. sp_sdf runs as
-   sp_sdf.train() runs it, with subnormal numbers flushed to zero; the other runs
-   as written, and once more with the same setting, for the ratio that is left
-   when only the formulation differs.
+   backward). The script checks that from the same weights and batch both
+   compute the same loss and gradient; then it times each in a process of its
+   own, alternately, and prints the median ms/step of each and their ratio. Both
+   run with sp_sdf's two process settings (subnormal numbers flushed to zero,
+   freed memory kept by the C library), so that only the formulation differs: that
+   is the ratio. The straightforward step is also timed as written, without them,
+   as a script of its own would run.
    Then what the official code's larger hash table would cost (the same step with
    2^19 instead of 2^16 entries per level, alternated with the default one).
 2. Evaluating the field on a 128^3 and a 256^3 grid.
@@ -20,8 +21,11 @@
    `python sp_sdf.py cloud.xyz` with a 100k-point cloud to its first training step,
    each in a fresh process.
 """
+import contextlib
 import itertools
 import math
+import multiprocessing
+import multiprocessing.connection
 import statistics
 import subprocess
 import sys
@@ -161,30 +165,76 @@ def alternate(runs, reps, steps):
     return ms
 
 
-def bench_training(reps=5, steps=3):
-    # as sp_sdf.train() does; the setting is the C library's, for the whole process, so
-    # the straightforward step runs with it too
-    sp_sdf.keep_freed_memory()
+# name: (what bench_training prints, sp_sdf's process settings on?)
+TRAINERS = {"sp_sdf": ("sp_sdf", True),
+            "plain": ("straightforward", False),
+            "tuned": ("  same, tuned", True)}
+
+
+def trainer(conn, name):
+    """Build the implementation `name` of TRAINERS in this process, with its process
+    settings or none, and time its training step whenever the pipe asks for a number
+    of steps (0 ends it). All start from the same weights and draw the same batches."""
+    tuned = TRAINERS[name][1]
+    if tuned:
+        sp_sdf.keep_freed_memory()  # as sp_sdf.train() does; flushing is time_steps'
     s = sp_sdf.Settings(noise="exp")
     points, normals, alpha = creature_data(s)
-    check_same_step(s, points, normals, alpha)
     torch.manual_seed(0)
     ours = sp_sdf.SDFField(s)
-    ref = StraightforwardField(ours)
-    ref_opt = straightforward_adam(ref, s)
+    if name == "sp_sdf":
+        field, opt, step = ours, sp_sdf.make_optimizer(ours, s), sp_sdf.training_step
+    else:
+        field = StraightforwardField(ours)
+        opt, step = straightforward_adam(field, s), straightforward_step
+    torch.manual_seed(1)  # both steps draw their batch in the same order
+    while n := conn.recv():
+        conn.send(time_steps(step, field, opt, points, normals, s, alpha, n, flush=tuned))
 
-    def run(step, field, opt, flush):
-        return lambda n: time_steps(step, field, opt, points, normals, s, alpha, n, flush)
 
-    runs = {"sp_sdf": run(sp_sdf.training_step, ours, sp_sdf.make_optimizer(ours, s), True),
-            "straightforward": run(straightforward_step, ref, ref_opt, False),
-            "  same, flushed": run(straightforward_step, ref, ref_opt, True)}
-    ms = alternate(runs, reps, steps)
-    a, b, c = (statistics.median(v) for v in ms.values())
+def ask(conn, worker):
+    """A run for alternate(): n steps in the trainer process at the other end of conn."""
+    def run(n):
+        conn.send(n)
+        multiprocessing.connection.wait([conn, worker.sentinel])  # its reply, or its end
+        if not conn.poll():
+            raise RuntimeError(f"a trainer process stopped (exit code {worker.exitcode})")
+        return conn.recv()
+    return run
+
+
+def bench_training(reps=5, steps=3):
+    """sp_sdf's training step against the straightforward one, each in a process of its
+    own (fresh, spawned), alternated. sp_sdf runs as sp_sdf.train() runs it, with its two
+    process settings: subnormal numbers flushed to zero, and the C library told to keep
+    freed memory (keep_freed_memory()). The straightforward step runs once with the same
+    settings ("tuned"), which leaves only the formulation to differ: that ratio is the
+    one the speed goal asks for; and once as written ("plain"), as a script of its own
+    would run."""
+    s = sp_sdf.Settings(noise="exp")
+    check_same_step(s, *creature_data(s))
+    spawn = multiprocessing.get_context("spawn")
+    trainers = []  # (our end of its pipe, its process)
+    try:
+        for name in TRAINERS:
+            conn, child = spawn.Pipe()
+            worker = spawn.Process(target=trainer, args=(child, name), daemon=True)
+            worker.start()
+            child.close()  # the trainer's end, closed here: its death then ends the pipe
+            trainers.append((conn, worker))
+        ms = alternate({name: ask(*t) for name, t in zip(TRAINERS, trainers)}, reps, steps)
+    finally:
+        for conn, worker in trainers:
+            with contextlib.suppress(OSError):  # it may have stopped already
+                conn.send(0)
+            worker.join(10)
+            worker.terminate()
+    med = {name: statistics.median(v) for name, v in ms.items()}
     print(f"training step, batch {s.batch} + {s.batch}, {reps} x {steps} steps each, median:")
     for name, v in ms.items():
-        print(f"  {name:17s}{statistics.median(v):7.0f} ms/step   (runs: {', '.join(f'{t:.0f}' for t in v)})")
-    print(f"  ratio            {b / a:7.1f}x   (subnormals flushed in both: {c / a:.1f}x)")
+        print(f"  {TRAINERS[name][0]:17s}{med[name]:7.0f} ms/step   (runs: {', '.join(f'{t:.0f}' for t in v)})")
+    print(f"  ratio            {med['tuned'] / med['sp_sdf']:7.1f}x   (formulation only, both tuned; "
+          f"against the plain step: {med['plain'] / med['sp_sdf']:.1f}x)")
 
 
 def bench_table_size(reps=5, steps=3, big=19):
@@ -193,6 +243,7 @@ def bench_table_size(reps=5, steps=3, big=19):
     table adds is the work that scales with the table: zeroing its gradient, clipping,
     Adam over every entry, and the lookups and their gradients missing the CPU's caches
     more often (the small table and its Adam state fit in them)."""
+    sp_sdf.keep_freed_memory()  # as sp_sdf.train() does
     default = sp_sdf.Settings(noise="exp")
     points, normals, alpha = creature_data(default)
 
