@@ -167,8 +167,8 @@ def alternate(runs, reps, steps):
 
 # name: (what bench_training prints, sp_sdf's process settings on?)
 TRAINERS = {"sp_sdf": ("sp_sdf", True),
-            "plain": ("straightforward", False),
-            "tuned": ("  same, tuned", True)}
+            "tuned": ("straightforward", True),
+            "plain": ("  same, plain", False)}
 
 
 def trainer(conn, name):
@@ -177,7 +177,7 @@ def trainer(conn, name):
     of steps (0 ends it). All start from the same weights and draw the same batches."""
     tuned = TRAINERS[name][1]
     if tuned:
-        sp_sdf.keep_freed_memory()  # as sp_sdf.train() does; flushing is time_steps'
+        sp_sdf.keep_freed_memory()  # as sp_sdf.train() does (time_steps sets the flushing)
     s = sp_sdf.Settings(noise="exp")
     points, normals, alpha = creature_data(s)
     torch.manual_seed(0)
@@ -233,8 +233,8 @@ def bench_training(reps=5, steps=3):
     print(f"training step, batch {s.batch} + {s.batch}, {reps} x {steps} steps each, median:")
     for name, v in ms.items():
         print(f"  {TRAINERS[name][0]:17s}{med[name]:7.0f} ms/step   (runs: {', '.join(f'{t:.0f}' for t in v)})")
-    print(f"  ratio            {med['tuned'] / med['sp_sdf']:7.1f}x   (formulation only, both tuned; "
-          f"against the plain step: {med['plain'] / med['sp_sdf']:.1f}x)")
+    print(f"  ratio            {med['tuned'] / med['sp_sdf']:7.1f}x   (against the plain step, without "
+          f"sp_sdf's process settings: {med['plain'] / med['sp_sdf']:.1f}x)")
 
 
 def bench_table_size(reps=5, steps=3, big=19):
