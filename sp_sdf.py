@@ -34,6 +34,8 @@ import argparse
 import csv
 import ctypes
 import dataclasses
+import errno
+import io
 import itertools
 import json
 import math
@@ -69,6 +71,8 @@ class Settings:
     iters: int = knob(500, "training steps (the report: 500)", ge=1)
     batch: int = knob(10_000, "surface points per step; as many off-surface points are drawn "
                               "uniformly in [-1,1]^3 (the report: 250,000 on a GPU)", ge=1)
+    chunk: int = knob(2 ** 15, "points (surface and off-surface) evaluated at once in a step: "
+                               "memory grows with this, not with --batch", ge=1)
     # Learning rates, chosen on the creature (500 steps, 10k + 10k points, SP exp, the 2^19
     # table then; Chamfer at 128^3): table/MLP 1e-2/1e-3 gave 0.0103 with a blob on the
     # back, 3e-3/1e-3 0.0070, 1e-3/1e-3 0.0069 but 5 pieces, 3e-3/3e-3 0.0074 with a rough
@@ -609,13 +613,6 @@ class SDFField(nn.Module):
         return torch.sigmoid(self.act.beta * z)
 
 
-def field_and_gradient(field, x, alpha=0.0):
-    """f(x) and grad_x f, with the hash grid queried at a noisy copy of x when alpha > 0
-    (stochastic preconditioning, below). The noise is a shift of the query, so grad f
-    is the gradient at the clean point through both paths, x itself and the encoding."""
-    return field(x, noisy_query(x, alpha) if alpha > 0 else None, gradient=True)
-
-
 # ----------------------------------------------------------------------------
 # Losses: each term is a Monte-Carlo estimate of the report's integral.
 
@@ -652,17 +649,25 @@ def heat_loss(f_off, grad_off, lam):
 LOSS_TERMS = ("surface", "normal", "eikonal", "offsurface", "heat")
 
 
-def loss_terms(s: Settings, f, grad, normals, n_surface):
+def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None):
     """The weighted terms of (6) or (10) that have a non-zero weight. The first
-    n_surface rows of f and grad are surface samples, the rest off-surface ones."""
-    fs, fo, go = f[:n_surface], f[n_surface:], grad[n_surface:]
-    compute = dict(surface=lambda: surface_loss(fs),
+    n_surface rows of f and grad are surface samples, the rest off-surface ones.
+    For a chunk of a batch of `batch` surface and `batch` off-surface points, each
+    term's mean is weighted by the chunk's share of the points it averages over, so
+    that the chunks' terms add up to the batch's."""
+    n_off = len(f) - n_surface
+    on, off = (n_surface, n_off) if batch is None else (batch, batch)
+    share = dict(surface=n_surface / on, normal=n_surface / on, eikonal=len(f) / (on + off),
+                 offsurface=n_off / off, heat=n_off / off)
+    f_off, grad_off = f[n_surface:], grad[n_surface:]
+    compute = dict(surface=lambda: surface_loss(f[:n_surface]),
                    normal=lambda: normal_loss(grad[:n_surface], normals),
                    eikonal=lambda: eikonal_loss(grad),
-                   offsurface=lambda: offsurface_loss(fo, s.gamma),
-                   heat=lambda: heat_loss(fo, go, s.heat_lambda))
+                   offsurface=lambda: offsurface_loss(f_off, s.gamma),
+                   heat=lambda: heat_loss(f_off, grad_off, s.heat_lambda))
     weights = {name: getattr(s, "w_" + name) for name in LOSS_TERMS}
-    return {name: weights[name] * compute[name]() for name in LOSS_TERMS if weights[name] > 0}
+    return {name: weights[name] * share[name] * compute[name]()
+            for name in LOSS_TERMS if weights[name] > 0 and share[name] > 0}
 
 
 # ----------------------------------------------------------------------------
@@ -763,6 +768,56 @@ def keep_freed_memory():
     mallopt(M_TRIM_THRESHOLD, 2 ** 31 - 1)  # and freed memory kept for reuse
 
 
+def memory_needed(s: Settings, dim=3):
+    """Roughly the bytes a run needs beyond Python and PyTorch themselves, as (training,
+    meshing). Training keeps each chunk's arrays for the backward pass: per point
+    about 16 F + 32 bytes for each of the 2^dim corners of every level (index,
+    values, lerps) and 36 bytes per hidden unit (activations, slopes, their
+    gradients, and the memory the allocator keeps between chunks), as tests/bench.py
+    measures; and the parameters five times over (values, gradient, Adam's two
+    averages, the table's gradient as it is summed).
+    Meshing holds the grid's float32 values about three times (the grid, its copy,
+    marching cubes' work)."""
+    rows = min(s.chunk, 2 * s.batch)
+    per_point = s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers
+    table = s.features * s.levels * min(2 ** s.log2_table, (s.finest_res + 1) ** dim)
+    mlp = (dim + s.levels * s.features + s.hidden * (s.layers + 1)) * s.hidden
+    return rows * per_point + 5 * 4 * (table + mlp), 3 * 4 * s.resolution ** 3
+
+
+def memory_available(device):
+    """Free bytes on the device: the GPU's own memory for CUDA, else the machine's
+    (Linux's MemAvailable; None where it cannot be read)."""
+    if device.type == "cuda":
+        return torch.cuda.mem_get_info(device)[0]
+    try:
+        with open("/proc/meminfo") as f:
+            return next(int(line.split()[1]) * 1024 for line in f if line.startswith("MemAvailable:"))
+    except (OSError, StopIteration, ValueError):
+        return None
+
+
+def check_memory(s: Settings, device, dim=3):
+    """Refuse, before anything is computed, settings that would not fit in memory."""
+    training, meshing = memory_needed(s, dim)
+    available = memory_available(device)
+    for need, what, options in ((training, f"training ({min(s.chunk, 2 * s.batch)} points a chunk)",
+                                 "--chunk (or --hidden, --layers, --log2-table)"),
+                                (meshing, f"meshing at --resolution {s.resolution}", "--resolution")):
+        if available is not None and need > available:
+            raise UserError(f"{what} needs about {need / 2 ** 30:.1f} GB of memory, but {device.type} "
+                            f"has {available / 2 ** 30:.1f} GB available: lower {options}")
+
+
+def out_of_memory(s: Settings, device, dim=3):
+    """The error line for running out of memory all the same."""
+    training, meshing = memory_needed(s, dim)
+    available = memory_available(device)
+    have = "" if available is None else f", {available / 2 ** 30:.1f} GB available now"
+    return (f"out of memory on {device.type} (estimated: training {training / 2 ** 30:.1f} GB, "
+            f"meshing {meshing / 2 ** 30:.1f} GB{have}): lower --chunk, --resolution or --log2-table")
+
+
 def make_optimizer(field, s: Settings):
     """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still
     move; the table and the MLP have their own learning rates. fused: one pass over
@@ -777,17 +832,31 @@ def make_optimizer(field, s: Settings):
 def training_step(field, opt, points, normals, s: Settings, alpha):
     """One step of Adam on the loss (6) or (10), on a fresh batch: s.batch surface
     points drawn from the cloud and as many off-surface points uniform in the box.
-    Returns the weighted loss terms as numbers."""
+    The batch is evaluated in chunks of s.chunk points, each chunk's loss
+    back-propagated at once, so that memory is set by the chunk; their gradients add
+    up to the batch's. Returns the weighted loss terms as numbers."""
     pick = torch.randint(len(points), (s.batch,), device=points.device)
     off = torch.rand(s.batch, points.shape[1], device=points.device) * 2 - 1
     x = torch.cat([points[pick], off])
-    f, grad = field_and_gradient(field, x, alpha)
-    terms = loss_terms(s, f, grad, None if normals is None else normals[pick], s.batch)
+    normals = None if normals is None else normals[pick]
+    noisy = noisy_query(x, alpha) if alpha > 0 else None  # drawn per point, for the whole batch
     opt.zero_grad(set_to_none=True)
-    sum(terms.values()).backward()
+    totals = {}
+    n_chunks = -(-len(x) // s.chunk)  # chunks of equal size: freed memory fits the next one
+    for start, end in itertools.pairwise(len(x) * c // n_chunks for c in range(n_chunks + 1)):
+        rows = slice(start, end)
+        f, grad = field(x[rows], None if noisy is None else (noisy[0][rows], noisy[1][rows]),
+                        gradient=True)
+        n_surface = min(max(s.batch - start, 0), len(f))  # surface points come first
+        terms = loss_terms(s, f, grad, None if normals is None else normals[start:start + n_surface],
+                           n_surface, s.batch)
+        if terms:  # a chunk of off-surface points only has no terms of the surface's
+            sum(terms.values()).backward()
+        for name, term in terms.items():
+            totals[name] = totals.get(name, 0.0) + term.item()
     clip_gradient(field.parameters(), 1.0)  # as the official SP code
     opt.step()
-    return {name: term.item() for name, term in terms.items()}
+    return totals
 
 
 def clip_gradient(parameters, max_norm):
@@ -885,18 +954,25 @@ def extract_mesh(values, cloud: PointCloud):
 
 # ----------------------------------------------------------------------------
 # Metrics: the predicted mesh against the ground truth, both scaled so that the
-# ground truth's bounding-box diagonal is 1.
+# ground truth's bounding-box diagonal is 1. The geometry is libigl's.
 
 
 def mesh_metrics(pred, gt, samples=100_000, seed=0):
     """How close pred is to gt (trimesh meshes in the same coordinates), with
     distances in units of gt's bounding-box diagonal: `chamfer`, the mean of the two
-    mean distances from samples of one surface to the nearest sample of the other,
-    `hausdorff`, the largest such distance, `iou`, the volume IoU of their insides,
-    `components`, the number of pieces of pred, and `samples`, the sample count."""
+    mean distances from samples of one surface to the other surface, `hausdorff`, the
+    largest such distance, `iou`, the volume IoU of their insides, `components`, the
+    number of pieces of pred, and `samples`, the sample count.
+
+    Distances are exact point-to-triangle distances, so a mesh against itself gives 0
+    and values near the report's 1e-4 can be resolved with 100k samples. The official
+    evaluation (eval.py of [1]'s code) measures from each of 5M samples to the nearest
+    of 5M samples of the other mesh: that adds a floor of about 0.5 sqrt(area / 5M)
+    even for identical meshes, 2e-4 for the armadillo at unit diagonal."""
     center, scale = gt.bounds.mean(0), 1 / np.linalg.norm(gt.extents)
     pred, gt = scaled(pred, center, scale), scaled(gt, center, scale)
-    to_gt, to_pred = surface_distances(pred, gt, samples, seed)
+    to_gt = surface_distances(pred, gt, samples, seed)
+    to_pred = surface_distances(gt, pred, samples, seed + 1)
     return dict(chamfer=float((to_gt.mean() + to_pred.mean()) / 2),
                 hausdorff=float(max(to_gt.max(), to_pred.max())),
                 iou=volume_iou(pred, gt, samples, seed),
@@ -909,126 +985,34 @@ def scaled(mesh, center, scale):
 
 
 def surface_distances(a, b, samples, seed):
-    """Distances from `samples` random points on a to the nearest of as many on b,
-    and from b's points to a's. Even for a == b they are not 0: the two draws differ
-    (other seeds), and sampling alone gives a mean of about 0.5 sqrt(area / samples)."""
+    """Distances from `samples` uniform random points on a's surface to b's surface
+    (the nearest point of any triangle of b, found with libigl's AABB tree)."""
+    import igl
     import trimesh
-    from scipy.spatial import cKDTree
-    pa, _ = trimesh.sample.sample_surface(a, samples, seed=seed)
-    pb, _ = trimesh.sample.sample_surface(b, samples, seed=seed + 1)
-    return cKDTree(pb).query(pa, workers=-1)[0], cKDTree(pa).query(pb, workers=-1)[0]
+    points, _ = trimesh.sample.sample_surface(a, samples, seed=seed)
+    squared, _, _ = igl.point_mesh_squared_distance(points, b.vertices, b.faces.astype(np.int64))
+    return np.sqrt(squared)
 
 
 def volume_iou(a, b, samples, seed):
-    """|inside a and b| / |inside a or b| on uniform random points of b's (the ground
-    truth's) bounding box, the project's convention. Pieces of a outside that box
-    do not count here; Hausdorff and the component count show them."""
-    points = np.random.default_rng(seed).uniform(*b.bounds, (samples, 3))
-    in_a, in_b = winding_number(a, points) > 0.5, winding_number(b, points) > 0.5
+    """|inside a and b| / |inside a or b| on uniform random points of the union of
+    the two bounding boxes, so volume of a outside b's box counts too."""
+    lo = np.minimum(a.bounds[0], b.bounds[0])
+    hi = np.maximum(a.bounds[1], b.bounds[1])
+    points = np.random.default_rng(seed).uniform(lo, hi, (samples, 3))
+    in_a, in_b = inside(a, points), inside(b, points)
     return float((in_a & in_b).sum() / (in_a | in_b).sum())
 
 
-def winding_number(mesh, points, beta=2.0, chunk=20_000):
-    """The generalised winding number [5] of the mesh at each point: the sum of the
-    signed solid angles of its triangles over 4 pi. It is 1 inside and 0 outside a
-    closed mesh, and it degrades gracefully where the mesh has holes (the scanned
-    bunny's bottom): near a hole it goes smoothly from 1 to 0, so w > 0.5 still gives
-    the inside. Ray casting and trimesh's `contains` need a watertight mesh.
-
-    The exact sum costs (points x faces): most of an hour for 100k points and 70k
-    faces in numpy. So, as in [6], faces are grouped in an octree, and a group whose distance
-    to the point is more than beta times its radius counts as one small flat patch:
-    solid angle = area vector . d / |d|^3 (the first term of [6]'s expansion). Groups
-    that are nearer are opened, down to single triangles, which count exactly. With
-    beta = 2 the error is below 0.06 (measured on the creature), so far from a hole,
-    where w is 0 or 1, no point is misclassified."""
-    tri = mesh.triangles
-    levels = face_tree(mesh)
-    w = np.zeros(len(points))
-    for start in range(0, len(points), chunk):  # bounded memory
-        q = points[start:start + chunk]
-        w_chunk = np.zeros(len(q))
-        # the (point, group) pairs to look at, starting with the root group
-        p, g = np.arange(len(q)), np.zeros(len(q), dtype=np.int64)
-        for level in levels:
-            d = level["center"][g] - q[p]
-            dist = np.sqrt(dot(d, d))
-            far = dist > beta * level["radius"][g]
-            patch = dot(level["area"][g[far]], d[far]) / dist[far] ** 3
-            w_chunk += np.bincount(p[far], patch, len(q))
-            p, g = open_groups(p[~far], g[~far], level)
-        # the pairs left are (point, face) pairs near each other: solid angles exactly
-        a, b, c = (tri[g, k] - q[p] for k in range(3))
-        w_chunk += np.bincount(p, solid_angle(a, b, c), len(q))
-        w[start:start + chunk] = w_chunk
-    return w / (4 * np.pi)
-
-
-def dot(x, y):
-    """Row-wise dot products (einsum: 3x faster than (x * y).sum(-1))."""
-    return np.einsum("...i,...i->...", x, y)
-
-
-def solid_angle(a, b, c):
-    """Signed solid angle of triangles seen from the origin, given their corners
-    a, b, c (..., 3) relative to it: positive where the origin is behind them (on the
-    side opposite the normal (b - a) x (c - a), as the inside of an outward-facing
-    mesh is). Van Oosterom and Strackee's formula, stable for far and near triangles."""
-    la, lb, lc = (np.sqrt(dot(x, x)) for x in (a, b, c))
-    det = dot(a, np.cross(b, c))
-    return 2 * np.arctan2(det, la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb)
-
-
-def face_tree(mesh, leaf_faces=16):
-    """An octree over the faces, stored level by level. Level k cuts the bounding cube
-    into 2^k cells per axis and puts each face in the cell of its centroid; a group is
-    an occupied cell. Each group has its faces' summed area vector, their mean
-    centroid, a radius holding its triangles, and the range of its children (groups
-    of the next level, or faces at the last level) in `items`. Levels are added
-    until groups hold leaf_faces faces on average."""
-    tri = mesh.triangles
-    centroid = tri.mean(1)
-    area = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) / 2
-    reach = np.linalg.norm(tri - centroid[:, None], axis=2).max(1)  # centroid to farthest corner
-    lo, size = mesh.bounds[0], mesh.extents.max()
-    levels, depth = [], 0
-    while True:
-        n = 2 ** depth
-        cell = np.minimum(((centroid - lo) / size * n).astype(np.int64), n - 1)
-        _, group = np.unique((cell[:, 0] * n + cell[:, 1]) * n + cell[:, 2], return_inverse=True)
-        k = group.max() + 1
-        center = group_sum(group, centroid, k) / np.bincount(group)[:, None]
-        radius = np.zeros(k)
-        np.maximum.at(radius, group, np.linalg.norm(centroid - center[group], axis=1) + reach)
-        levels.append(dict(center=center, radius=radius, area=group_sum(group, area, k),
-                           group=group))
-        if len(tri) <= leaf_faces * k or depth == 20:  # 20: faces at one point never part
-            break
-        depth += 1
-    for level, below in zip(levels, levels[1:]):
-        parent = np.zeros(len(below["radius"]), dtype=np.int64)
-        parent[below["group"]] = level["group"]  # the group each child group lies in
-        set_children(level, parent)
-    set_children(levels[-1], levels[-1]["group"])  # the leaves' children are faces
-    return levels
-
-
-def group_sum(group, values, k):
-    return np.stack([np.bincount(group, values[:, i], k) for i in range(values.shape[1])], 1)
-
-
-def set_children(level, parent):
-    """Children of each group, as ranges of `items`: a compressed sparse row table."""
-    level["items"] = np.argsort(parent, kind="stable")
-    level["count"] = np.bincount(parent, minlength=len(level["radius"]))
-    level["start"] = np.cumsum(level["count"]) - level["count"]
-
-
-def open_groups(p, g, level):
-    """Replace each (point, group) pair by the (point, child) pairs of its children."""
-    count = level["count"][g]
-    first = np.repeat(level["start"][g] - np.cumsum(count) + count, count)
-    return np.repeat(p, count), level["items"][first + np.arange(count.sum())]
+def inside(mesh, points):
+    """Which points lie inside the mesh, by its generalised winding number [5]: the
+    sum of the signed solid angles of its triangles seen from the point, over 4 pi.
+    It is 1 inside and 0 outside a closed mesh, and it degrades gracefully where the
+    mesh has holes (the scanned bunny's bottom): near a hole it goes smoothly from 1
+    to 0, so w > 0.5 still gives the inside, where ray casting needs a watertight
+    mesh. libigl sums far groups of triangles as one patch, as in [6]."""
+    import igl
+    return igl.fast_winding_number(mesh.vertices, mesh.faces.astype(np.int64), points) > 0.5
 
 
 def components(mesh):
@@ -1300,17 +1284,39 @@ def write_atomic(path, write):
         raise
 
 
+def write_outputs(out, writers):
+    """Write each output {name: write(tmp_path)} into the folder `out` with write_atomic.
+    A full disk ends the run with a UserError that says which outputs are complete."""
+    out.mkdir(exist_ok=True)
+    done = []
+    for name, write in writers.items():
+        try:
+            write_atomic(out / name, write)
+        except OSError as e:
+            if e.errno not in (errno.ENOSPC, errno.EDQUOT):
+                raise
+            raise UserError(f"{out / name}: the disk is full ({e.strerror}), so it was not written; "
+                            f"complete in {out}: {', '.join(done) or 'nothing'}") from None
+        done.append(name)
+
+
 def write_csv(path, rows):
-    def write(tmp):
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
-    write_atomic(path, write)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
 
 
 def write_json(path, obj):
-    write_atomic(path, lambda tmp: Path(tmp).write_text(json.dumps(obj, indent=2) + "\n"))
+    Path(path).write_text(json.dumps(obj, indent=2) + "\n")
+
+
+def save_model(field, path):
+    """The state dict, serialised in memory first: torch.save reports a full disk as a
+    RuntimeError, a plain write as the OSError it is."""
+    buffer = io.BytesIO()
+    torch.save(field.state_dict(), buffer)
+    Path(path).write_bytes(buffer.getvalue())
 
 
 def prepare_out_dir(out, names, inputs):
@@ -1420,24 +1426,24 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
     mesh = extract_mesh(evaluate_grid(field, s.resolution, s.lipschitz), cloud)
     print(f"meshed at {s.resolution}^3 in {time.perf_counter() - t0:.1f} s: "
         f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
-    out = Path(out)
-    out.mkdir(exist_ok=True)
-    write_atomic(out / "mesh.ply", lambda tmp: mesh.export(tmp))
-    write_csv(out / "losses.csv", log)
-    write_json(out / "settings.json", dict(input=str(input_path), **dataclasses.asdict(s)))
-    write_atomic(out / "model.pt", lambda tmp: torch.save(field.state_dict(), tmp))
-    write_atomic(out / "losses.png", lambda tmp: plot_losses(log, tmp))
     values, (u, v, normal) = sdf_slice(field, cloud)
-    write_atomic(out / "slice.png", lambda tmp: plot_slice(
-        values, tmp, title=f"{Path(input_path).name}: f on the plane {normal} = 0", labels=(u, v)))
-    write_atomic(out / "preview.png", lambda tmp: render_preview(mesh, tmp, title=Path(input_path).name))
     metrics = None
     if cloud.gt_mesh is not None:
         t0 = time.perf_counter()
         metrics = dict(mesh_metrics(mesh, cloud.gt_mesh, s.samples), train_seconds=round(seconds, 1))
-        write_json(out / "metrics.json", metrics)
         print(f"metrics ({metrics['samples']} samples, {time.perf_counter() - t0:.0f} s): "
             + ", ".join(f"{k} {metrics[k]:.4g}" for k in ("chamfer", "hausdorff", "iou", "components")))
+    name = Path(input_path).name
+    write_outputs(Path(out), {
+        "mesh.ply": lambda tmp: mesh.export(tmp),
+        "losses.csv": lambda tmp: write_csv(tmp, log),
+        "settings.json": lambda tmp: write_json(tmp, dict(input=str(input_path), **dataclasses.asdict(s))),
+        "model.pt": lambda tmp: save_model(field, tmp),
+        "losses.png": lambda tmp: plot_losses(log, tmp),
+        "slice.png": lambda tmp: plot_slice(values, tmp, title=f"{name}: f on the plane {normal} = 0",
+                                            labels=(u, v)),
+        "preview.png": lambda tmp: render_preview(mesh, tmp, title=name),
+        **({} if metrics is None else {"metrics.json": lambda tmp: write_json(tmp, metrics)})})
     print(f"wrote {out}/")
     return dict(field=field, mesh=mesh, log=log, metrics=metrics, train_seconds=seconds)
 
@@ -1450,9 +1456,10 @@ def compare(cloud: PointCloud, variants, out, input_path):
         results[name] = run(cloud, s, Path(out) / name, input_path)
     table = compare_table({name: r["metrics"] or dict(train_seconds=r["train_seconds"])
                            for name, r in results.items()})
-    write_atomic(Path(out) / "compare.md", lambda tmp: Path(tmp).write_text(table))
-    write_atomic(Path(out) / "compare.png", lambda tmp: plot_compare(
-        {n: r["mesh"] for n, r in results.items()}, {n: r["log"] for n, r in results.items()}, tmp))
+    write_outputs(Path(out), {
+        "compare.md": lambda tmp: Path(tmp).write_text(table),
+        "compare.png": lambda tmp: plot_compare({n: r["mesh"] for n, r in results.items()},
+                                                {n: r["log"] for n, r in results.items()}, tmp)})
     print(table)
     return results
 
@@ -1461,7 +1468,7 @@ def main(argv=None):
     try:
         variants, inp, out, gt = parse_args(sys.argv[1:] if argv is None else argv)
         s = next(iter(variants.values()))  # the variants differ in noise or loss, not in data
-        pick_device(s.device)
+        device = pick_device(s.device)
         t0 = time.perf_counter()
         cloud = load_input(inp, s)
         for v in variants.values():
@@ -1478,6 +1485,8 @@ def main(argv=None):
                 raise UserError(f"--gt {gt}: no such file")
             cloud.gt_mesh = read_mesh(Path(gt))
             print(f"ground truth: {gt}")
+        for v in variants.values():
+            check_memory(v, device, cloud.points.shape[1])
         single = list(variants) == ["run"]
         names = OUTPUT_FILES if single else [f"{v}/{f}" for v in variants for f in OUTPUT_FILES]
         out = prepare_out_dir(out, names, [inp, gt])
@@ -1489,8 +1498,7 @@ def main(argv=None):
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     except (MemoryError, torch.OutOfMemoryError):
-        print("error: out of memory: try a smaller --batch, --resolution or --log2-table",
-              file=sys.stderr)
+        print(f"error: {out_of_memory(s, device)}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         print("error: interrupted; the outputs written so far are complete", file=sys.stderr)

@@ -1,6 +1,7 @@
 """Speed benchmark of sp_sdf.py (not a test: pytest does not collect it).
 
-    python tests/bench.py            # about 2 minutes on a 2-core CPU
+    python tests/bench.py                  # everything: about 8 minutes on a 2-core CPU
+    python tests/bench.py metrics memory   # some of the parts: training grid metrics memory processes
 
 1. The training step of the default model (10k surface + 10k off-surface points,
    SP on, siren loss), against a straightforward implementation of the same model
@@ -15,13 +16,19 @@
    is the ratio. The straightforward step is also timed as written, without them,
    as a script of its own would run.
    Then what the official code's larger hash table would cost (the same step with
-   2^19 instead of 2^16 entries per level, alternated with the default one).
-2. Evaluating the field on a 128^3 and a 256^3 grid.
-3. Peak resident memory of meshing at 512^3, and the time from launching
+   2^19 instead of 2^16 entries per level, alternated with the default one), and
+   what chunks cost (the default batch in chunks of 8192 points against one chunk).
+2. Evaluating the field on a 128^3 and a 256^3 grid, and the metrics of a
+   200k-face mesh against a 100k-face one.
+3. Memory: per point of a training step, for sp_sdf's step and the straightforward
+   one, with the default and the paper model; the peak resident memory of the
+   default run and of `--preset paper --iters 3`.
+4. Peak resident memory of meshing at 512^3, and the time from launching
    `python sp_sdf.py cloud.xyz` with a 100k-point cloud to its first training step,
    each in a fresh process.
 """
 import contextlib
+import dataclasses
 import itertools
 import math
 import multiprocessing
@@ -35,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import trimesh
 import torch.nn as nn
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,6 +173,17 @@ def alternate(runs, reps, steps):
     return ms
 
 
+def implementation(name, s):
+    """The field, optimiser and training step of sp_sdf ("sp_sdf") or of the
+    straightforward implementation (any other name), from the same initial weights."""
+    torch.manual_seed(0)
+    ours = sp_sdf.SDFField(s)
+    if name == "sp_sdf":
+        return ours, sp_sdf.make_optimizer(ours, s), sp_sdf.training_step
+    field = StraightforwardField(ours)
+    return field, straightforward_adam(field, s), straightforward_step
+
+
 # name: (what bench_training prints, sp_sdf's process settings on?)
 TRAINERS = {"sp_sdf": ("sp_sdf", True),
             "tuned": ("straightforward", True),
@@ -180,13 +199,7 @@ def trainer(conn, name):
         sp_sdf.keep_freed_memory()  # as sp_sdf.train() does (time_steps sets the flushing)
     s = sp_sdf.Settings(noise="exp")
     points, normals, alpha = creature_data(s)
-    torch.manual_seed(0)
-    ours = sp_sdf.SDFField(s)
-    if name == "sp_sdf":
-        field, opt, step = ours, sp_sdf.make_optimizer(ours, s), sp_sdf.training_step
-    else:
-        field = StraightforwardField(ours)
-        opt, step = straightforward_adam(field, s), straightforward_step
+    field, opt, step = implementation(name, s)
     torch.manual_seed(1)  # both steps draw their batch in the same order
     while n := conn.recv():
         conn.send(time_steps(step, field, opt, points, normals, s, alpha, n, flush=tuned))
@@ -237,27 +250,42 @@ def bench_training(reps=5, steps=3):
           f"sp_sdf's process settings: {med['plain'] / med['sp_sdf']:.1f}x)")
 
 
-def bench_table_size(reps=5, steps=3, big=19):
-    """How much the official code's table would cost: the same step with 2^big table
-    entries per level instead of the default (2^16), the two alternated. What the big
-    table adds is the work that scales with the table: zeroing its gradient, clipping,
-    Adam over every entry, and the lookups and their gradients missing the CPU's caches
-    more often (the small table and its Adam state fit in them)."""
+def compare_settings(changes, reps=5, steps=3):
+    """sp_sdf's training step with the default settings and with `changes` to them,
+    alternated in this process; returns the median ms/step of each."""
     sp_sdf.keep_freed_memory()  # as sp_sdf.train() does
     default = sp_sdf.Settings(noise="exp")
     points, normals, alpha = creature_data(default)
 
-    def run(log2):  # a field and optimizer with 2^log2 entries per level, and its timer
-        s = sp_sdf.Settings(noise="exp", log2_table=log2)
+    def run(s):  # a field and optimizer for the settings s, and its timer
         torch.manual_seed(0)
         field = sp_sdf.SDFField(s)
         opt = sp_sdf.make_optimizer(field, s)
         return lambda n: time_steps(sp_sdf.training_step, field, opt, points, normals, s, alpha, n, True)
 
-    ms = alternate({log2: run(log2) for log2 in (default.log2_table, big)}, reps, steps)
-    (little, a), (large, b) = ((k, statistics.median(v)) for k, v in ms.items())
-    print(f"sp_sdf's step with 2^{little} (default) / 2^{large} table entries per level: {a:.0f} / {b:.0f} ms "
-          f"(median of {reps}): the larger table costs {b - a:.0f} ms, {b / a - 1:.0%} more")
+    ms = alternate({"default": run(default), "changed": run(dataclasses.replace(default, **changes))},
+                   reps, steps)
+    return statistics.median(ms["default"]), statistics.median(ms["changed"])
+
+
+def bench_table_size(big=19):
+    """How much the official code's table would cost: the same step with 2^big table
+    entries per level instead of the default (2^16). What the big table adds is the
+    work that scales with the table: zeroing its gradient, clipping, Adam over every
+    entry, and the lookups and their gradients missing the CPU's caches more often
+    (the small table and its Adam state fit in them)."""
+    a, b = compare_settings(dict(log2_table=big))
+    print(f"sp_sdf's step with 2^{sp_sdf.Settings().log2_table} (default) / 2^{big} table entries per "
+          f"level: {a:.0f} / {b:.0f} ms (median of 5): the larger table costs {b - a:.0f} ms, {b / a - 1:.0%} more")
+
+
+def bench_chunks(chunk=8192):
+    """What evaluating the default batch in chunks costs: the default step (the whole
+    batch is one chunk) against the same step in chunks of `chunk` points."""
+    s = sp_sdf.Settings()
+    a, b = compare_settings(dict(chunk=chunk))
+    print(f"sp_sdf's step in one chunk (default) / in chunks of {chunk} points ({-(-2 * s.batch // chunk)} "
+          f"chunks): {a:.0f} / {b:.0f} ms (median of 5), {b / a - 1:+.0%}")
 
 
 def bench_grid():
@@ -277,6 +305,94 @@ def bench_grid():
         differ = int(((values > 0) != (full > 0)).sum())
         print(f"grid evaluation at {n}^3 (creature, {s.iters} steps): {statistics.median(seconds):.1f} s "
               f"(median of 3); every point: {every:.1f} s; signs that differ: {differ}")
+
+
+def wavy_torus_mesh(n, offset=0.0, blob=False):
+    """Marching cubes of a wavy torus on an n^3 grid of [-1, 1]^3; `offset` moves the
+    surface, `blob` adds a small false piece above it, as a fit can have."""
+    from skimage.measure import marching_cubes
+    u = np.linspace(-1, 1, n)
+    x, y, z = np.meshgrid(u, u, u, indexing="ij")
+    f = np.hypot(np.hypot(x, y) - 0.55, z) - 0.2 - 0.04 * np.sin(6 * np.arctan2(y, x)) + offset
+    if blob:
+        f = np.minimum(f, np.sqrt(x ** 2 + y ** 2 + (z - 0.6) ** 2) - 0.12)
+    vertices, faces, _, _ = marching_cubes(f, 0.0, spacing=(u[1] - u[0],) * 3)
+    return trimesh.Trimesh(vertices - 1, faces, process=False)
+
+
+def bench_metrics(reps=3):
+    """mesh_metrics at the default samples for a prediction of about 200k faces (the
+    shape moved by 0.5 % of its size, plus a false blob) against a ground truth of
+    about 100k faces."""
+    gt, pred = wavy_torus_mesh(173), wavy_torus_mesh(246, offset=0.01, blob=True)
+    samples = sp_sdf.Settings().samples
+    seconds = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        m = sp_sdf.mesh_metrics(pred, gt, samples)
+        seconds.append(time.perf_counter() - t0)
+    print(f"mesh_metrics, {len(pred.faces)}-face prediction against a {len(gt.faces)}-face ground truth, "
+          f"{samples} samples: {statistics.median(seconds):.1f} s (median of {reps}); "
+          f"Chamfer {m['chamfer']:.4g}, Hausdorff {m['hausdorff']:.4g}, IoU {m['iou']:.4f}, "
+          f"{m['components']} pieces")
+
+
+def step_memory(path, model, rows):
+    """Run in a fresh process: how much a training step of `rows` points (surface and
+    off-surface) adds to the process's peak resident memory, in bytes, for the
+    implementation `path` (sp_sdf or the straightforward one) of the model `model`."""
+    import resource
+    s = sp_sdf.Settings(batch=rows // 2, chunk=rows, **model)
+    torch.set_flush_denormal(True)
+    sp_sdf.keep_freed_memory()
+    field, opt, step = implementation(path, s)
+    points, normals, _ = creature_data(s)
+    # a tiny step first: Adam's averages and the parameters' gradients now exist
+    step(field, opt, points, normals, dataclasses.replace(s, batch=8, chunk=16), 0.01)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    step(field, opt, points, normals, s, 0.01)
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024
+
+
+MEMORY_RUN = """
+import resource, runpy, sys
+sys.argv = {argv!r}
+runpy.run_path(sys.argv[0], run_name="__main__")
+print(f"peak {{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}}")
+"""
+
+
+def bench_memory():
+    """Memory per point of a training step, for both implementations and two models
+    (the growth of peak memory from a step of 4096 to one of 16384 points, each in a
+    fresh process), against sp_sdf.memory_needed()'s estimate; then the peak resident
+    memory of the default run and of `--preset paper --iters 3`."""
+    spawn = multiprocessing.get_context("spawn")
+    models = {"default 2 x 64": {}, "paper 6 x 256": dict(hidden=256, layers=6, skip=4)}
+    small, large = 4096, 16384
+    print(f"memory per point of a training step (growth of peak memory from {small} to {large} points):")
+    for label, model in models.items():
+        s = sp_sdf.Settings(**model)
+        estimate = (sp_sdf.memory_needed(dataclasses.replace(s, chunk=large))[0]
+                    - sp_sdf.memory_needed(dataclasses.replace(s, chunk=small))[0]) / (large - small)
+        cells = []
+        for path in ("sp_sdf", "straightforward"):
+            grown = []
+            for rows in (small, large):
+                with spawn.Pool(1) as pool:
+                    grown.append(pool.apply(step_memory, (path, model, rows)))
+            cells.append(f"{path} {(grown[1] - grown[0]) / (large - small) / 1e3:.1f} kB")
+        print(f"  {label:15s} {', '.join(cells)}; sp_sdf's estimate {estimate / 1e3:.1f} kB")
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, args in (("default run (python sp_sdf.py)", []),
+                            ("--preset paper --iters 3", [str(ROOT / "shapes" / "sphere.xyz"), "--preset",
+                                                          "paper", "--iters", "3"])):
+            argv = [str(ROOT / "sp_sdf.py"), *args, "--out", str(Path(tmp) / "out")]
+            t0 = time.perf_counter()
+            r = subprocess.run([sys.executable, "-c", MEMORY_RUN.format(argv=argv)], capture_output=True,
+                               text=True, check=True)
+            peak = int(r.stdout.split("peak ")[-1])
+            print(f"peak resident memory, {label}: {peak / 2 ** 30:.2f} GB ({time.perf_counter() - t0:.0f} s)")
 
 
 MESH_512 = """
@@ -323,10 +439,14 @@ def bench_processes():
               f"(median of 3: {', '.join(f'{v:.1f}' for v in seconds)})")
 
 
+PARTS = dict(training=lambda: (bench_training(), bench_table_size(), bench_chunks()), grid=bench_grid,
+             metrics=bench_metrics, memory=bench_memory, processes=bench_processes)
+
 if __name__ == "__main__":
     sys.stdout.reconfigure(line_buffering=True)  # in order with the child processes' lines
+    chosen = sys.argv[1:] or list(PARTS)
+    if not set(chosen) <= set(PARTS):
+        sys.exit(f"usage: python tests/bench.py [{' '.join(PARTS)}]  (default: all)")
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    bench_training()
-    bench_table_size()
-    bench_grid()
-    bench_processes()
+    for name in chosen:
+        PARTS[name]()

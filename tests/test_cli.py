@@ -1,6 +1,9 @@
 """The bad-input contract: one 'error:' line, exit status 2, no traceback, nothing written."""
+import dataclasses
+import errno
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -158,3 +161,100 @@ def test_compare_variants_share_everything_but_the_compared_knob():
     assert all(v.alpha == 0.03 and v.loss == "siren" for v in variants.values())
     losses = sp_sdf.parse_args(["x.xyz", "--compare-loss", "siren,hotspot"])[0]
     assert losses["hotspot"].w_heat == 3 and losses["siren"].w_heat == 0  # weights follow the loss
+
+
+# ----------------------------------------------------------------------------
+# Running out of memory or disk
+
+
+def test_settings_that_cannot_fit_in_memory_are_refused_before_anything_runs(tmp_path, capsys, sphere_xyz):
+    out = tmp_path / "out"
+    huge = ["--batch", str(10 ** 9), "--chunk", str(10 ** 9)]  # terabytes
+    expect_error(capsys, [str(sphere_xyz), "--out", str(out), *huge],
+                 ["training", "needs about", "GB of memory", "available", "--chunk"], out)
+    assert not out.exists()
+
+
+def test_a_grid_that_cannot_fit_is_refused(tmp_path, capsys, sphere_xyz, monkeypatch):
+    monkeypatch.setattr(sp_sdf, "memory_available", lambda device: 2 ** 30)
+    # 512^3 float32 values, held about three times: 1.5 GB
+    expect_error(capsys, [str(sphere_xyz), "--out", str(tmp_path / "out"), "--resolution", "512"],
+                 ["meshing", "--resolution 512", "1.5 GB", "1.0 GB available", "lower --resolution"],
+                 tmp_path / "out")
+
+
+def test_running_out_of_memory_during_training_is_one_error_line(tmp_path, capsys, sphere_xyz, monkeypatch):
+    def train(*args, **kw):
+        raise torch.OutOfMemoryError("CUDA out of memory. Tried to allocate 2.00 GiB")
+    monkeypatch.setattr(sp_sdf, "train", train)
+    expect_error(capsys, [str(sphere_xyz), "--out", str(tmp_path / "out")],
+                 ["out of memory", "estimated", "training", "--chunk"], tmp_path / "out")
+
+
+MEASURE_STEP = """
+import resource, sys, torch
+sys.path.insert(0, {root!r})
+import sp_sdf
+n = {n}
+s = sp_sdf.Settings(batch=n // 2, chunk=n)
+torch.set_flush_denormal(True)
+sp_sdf.keep_freed_memory()
+field = sp_sdf.SDFField(s)
+opt = sp_sdf.make_optimizer(field, s)
+points = torch.nn.functional.normalize(torch.randn(1000, 3), dim=1) / 2
+sp_sdf.training_step(field, opt, points, 2 * points, sp_sdf.Settings(batch=8, chunk=16), 0.01)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+sp_sdf.training_step(field, opt, points, 2 * points, s, 0.01)
+print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024)
+"""
+
+
+def test_the_memory_estimate_bounds_what_a_step_takes():
+    """The estimate's bytes per point against the peak memory of real steps of two
+    chunk sizes, each in a fresh process: not below it, and not twice it."""
+    grown = {}
+    for n in (4096, 16384):
+        r = subprocess.run([sys.executable, "-c", MEASURE_STEP.format(root=str(ROOT), n=n)],
+                           capture_output=True, text=True, check=True)
+        grown[n] = int(r.stdout)
+    measured = (grown[16384] - grown[4096]) / (16384 - 4096)
+    s = sp_sdf.Settings()
+    estimated = (sp_sdf.memory_needed(dataclasses.replace(s, chunk=16384))[0]
+                 - sp_sdf.memory_needed(dataclasses.replace(s, chunk=4096))[0]) / (16384 - 4096)
+    assert measured < estimated < 2 * measured
+
+
+def test_a_full_disk_is_one_error_line_that_says_what_is_complete(tmp_path, capsys, sphere_xyz, monkeypatch):
+    def save_model(field, path):
+        Path(path).write_bytes(b"half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(sp_sdf, "save_model", save_model)
+    out = tmp_path / "out"
+    small = ["--iters", "2", "--batch", "200", "--resolution", "32", "--samples", "1000"]
+    with pytest.raises(SystemExit) as e:
+        sp_sdf.main([str(sphere_xyz), "--out", str(out), *small])
+    assert e.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), lines
+    for words in ("model.pt", "disk is full", "complete", "mesh.ply, losses.csv, settings.json"):
+        assert words in lines[0]
+    assert sorted(p.name for p in out.iterdir()) == ["losses.csv", "mesh.ply", "settings.json"]
+
+
+def test_a_real_full_disk(tmp_path, sphere_xyz):
+    """A 2 MB filesystem: the mesh, the log and the settings fit, the 7 MB model does not."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(disk)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        r = subprocess.run([sys.executable, str(ROOT / "sp_sdf.py"), str(sphere_xyz), "--out", str(disk / "o"),
+                            "--iters", "2", "--batch", "200", "--resolution", "32", "--samples", "1000"],
+                           capture_output=True, text=True)
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and "model.pt" in lines[0] and "disk is full" in lines[0], r.stderr
+        assert sorted(p.name for p in (disk / "o").iterdir()) == ["losses.csv", "mesh.ply", "settings.json"]
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)

@@ -168,6 +168,11 @@ def test_gradient_is_not_zero_on_grid_vertices():
     assert torch.allclose(g, torch.tensor([[2.0, 0.0, 0.0]], dtype=torch.float64))
 
 
+def field_and_gradient(field, x, alpha):
+    """f and grad f as the training step asks for them, the noisy query drawn here."""
+    return field(x, sp_sdf.noisy_query(x, alpha) if alpha > 0 else None, gradient=True)
+
+
 def small_settings(**kw):
     return sp_sdf.Settings(**{**SMALL, "hidden": 16, **kw})
 
@@ -206,7 +211,7 @@ def test_sp_gradient_is_taken_at_the_clean_point_through_the_encoding():
         return field(points, sp_sdf.noisy_query(points, alpha))
 
     torch.manual_seed(1)
-    f, g = sp_sdf.field_and_gradient(field, x.clone(), alpha)
+    f, g = field_and_gradient(field, x.clone(), alpha)
     assert torch.allclose(f, f_with_noise(x))
     eps = 1e-6
     for k in range(3):
@@ -300,7 +305,7 @@ def test_field_gradient_matches_autograd_on_a_line_and_in_the_plane(dim):
     field = perturbed_field(dim=dim, layers=2)
     x = torch.rand(30, dim, dtype=torch.float64) * 1.9 - 0.95
     torch.manual_seed(1)
-    f, grad = sp_sdf.field_and_gradient(field, x, 0.2)
+    f, grad = field_and_gradient(field, x, 0.2)
     f_want, grad_want = autograd_gradient(field, x, 0.2, seed=1)
     assert grad.shape == (30, dim) and torch.allclose(f, f_want, atol=1e-12)
     assert torch.allclose(grad, grad_want, atol=1e-7)
@@ -327,7 +332,7 @@ def test_field_gradient_matches_autograd(activation, skip, smoothstep, alpha):
     field = perturbed_field(activation=activation, layers=3, skip=skip, smoothstep=smoothstep)
     x = torch.rand(40, 3, dtype=torch.float64) * 1.9 - 0.95
     torch.manual_seed(1)
-    f, grad = sp_sdf.field_and_gradient(field, x, alpha)
+    f, grad = field_and_gradient(field, x, alpha)
     f_want, grad_want = autograd_gradient(field, x, alpha, seed=1)
     assert torch.allclose(f, f_want, atol=1e-12)
     # 1e-7: Softplus's slope is the logistic function here, and 1 in PyTorch past beta z = 20
@@ -346,7 +351,7 @@ def test_loss_gradient_matches_double_backward(alpha):
     normals = torch.nn.functional.normalize(torch.randn(15, 3, dtype=torch.float64), dim=1)
     params = list(field.parameters())
     torch.manual_seed(1)
-    ours = sum(sp_sdf.loss_terms(s, *sp_sdf.field_and_gradient(field, x, alpha), normals, 15).values())
+    ours = sum(sp_sdf.loss_terms(s, *field_and_gradient(field, x, alpha), normals, 15).values())
     want = sum(sp_sdf.loss_terms(s, *autograd_gradient(field, x, alpha, 1, create_graph=True),
                                  normals, 15).values())
     assert ours.item() == pytest.approx(want.item(), rel=1e-9)

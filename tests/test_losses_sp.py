@@ -1,4 +1,5 @@
 """Losses on analytic fields, and the SP schedules and noise, against hand-computed values."""
+import dataclasses
 import math
 
 import pytest
@@ -159,3 +160,66 @@ def test_clip_gradient_matches_torch_above_and_below_the_limit(scale):
     assert math.isclose(after, min(before, 2.0), rel_tol=1e-5)
     for p, q in zip(ours, theirs):
         assert torch.allclose(p.grad, q.grad, rtol=1e-5, atol=0)
+
+
+class RecordingOptimizer:
+    """Stands in for Adam: keeps the gradient that the step hands it."""
+
+    def __init__(self, field):
+        self.params = list(field.parameters())
+
+    def zero_grad(self, set_to_none=True):
+        for p in self.params:
+            p.grad = None
+
+    def step(self):
+        self.grads = [p.grad.clone() for p in self.params]
+
+
+@pytest.mark.parametrize("loss,alpha", [("siren", 0.0), ("siren", 0.05), ("hotspot", 0.05)])
+def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
+    """The batch's loss (6)/(10) and its gradient, against the same batch written out
+    by hand in one piece: means over its surface, off-surface and all points, with
+    autograd's gradient (clipped to length 1, as the step does)."""
+    s = sp_sdf.Settings(loss=loss, levels=4, log2_table=10, base_res=4, finest_res=40, hidden=16,
+                        batch=40, chunk=13)  # one of the 7 chunks straddles the surface/off-surface split
+    torch.manual_seed(0)
+    field = sp_sdf.SDFField(s)
+    with torch.no_grad():
+        field.encoding.table.normal_()
+    cloud = torch.nn.functional.normalize(torch.randn(100, 3), dim=1) * R
+    normals = torch.nn.functional.normalize(cloud, dim=1)
+    opt = RecordingOptimizer(field)
+    torch.manual_seed(1)
+    terms = sp_sdf.training_step(field, opt, cloud, normals, s, alpha)
+    # the same random numbers, drawn in the step's order: batch, off-surface points, noise
+    torch.manual_seed(1)
+    pick = torch.randint(len(cloud), (s.batch,))
+    x = torch.cat([cloud[pick], torch.rand(s.batch, 3) * 2 - 1])
+    noise = alpha * sp_sdf.DIAGONAL * torch.randn_like(x)
+    q, dq = sp_sdf.reflect_into_box(x + noise)
+    f, grad = field(x, (q, dq) if alpha > 0 else None, gradient=True)
+    on, off = slice(0, s.batch), slice(s.batch, None)
+    want = dict(surface=s.w_surface * f[on].abs().mean(),
+                normal=s.w_normal * (1 - torch.nn.functional.cosine_similarity(grad[on], normals[pick])).mean(),
+                eikonal=s.w_eikonal * (grad.norm(dim=1) - 1).abs().mean(),
+                offsurface=s.w_offsurface * torch.exp(-s.gamma * f[off].abs()).mean(),
+                heat=s.w_heat * (0.5 * torch.exp(-2 * s.heat_lambda * f[off].abs())
+                                 * (grad[off].pow(2).sum(1) + 1)).mean())
+    want = {k: v for k, v in want.items() if getattr(s, "w_" + k) > 0}
+    assert set(terms) == set(want)
+    for name in want:
+        assert terms[name] == pytest.approx(want[name].item(), rel=1e-5)
+    grads = torch.autograd.grad(sum(want.values()), opt.params)
+    norm = torch.sqrt(sum(g.pow(2).sum() for g in grads))
+    assert norm > 1  # so the step scales it to length 1
+    for ours, g in zip(opt.grads, grads):
+        assert torch.allclose(ours, g / norm, rtol=1e-4, atol=1e-6 * (g / norm).abs().max() + 1e-9)
+    # and the same batch in one chunk gives the same again
+    opt_whole = RecordingOptimizer(field)
+    torch.manual_seed(1)
+    whole = sp_sdf.training_step(field, opt_whole, cloud, normals,
+                                 dataclasses.replace(s, chunk=2 * s.batch), alpha)
+    assert whole == pytest.approx(terms, rel=1e-5)
+    for a, b in zip(opt.grads, opt_whole.grads):
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-6 * b.abs().max() + 1e-9)

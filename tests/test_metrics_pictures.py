@@ -1,6 +1,7 @@
 """Tests of the Metrics and Pictures sections. Every expectation is derived by hand
 (geometry, or the statistics of uniform samples), never taken from the code's output."""
 import time
+from pathlib import Path
 
 import matplotlib.image
 import numpy as np
@@ -8,6 +9,8 @@ import pytest
 import trimesh
 
 import sp_sdf
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # Meshes are moved and scaled to arbitrary coordinates: the metrics must undo that.
 SHIFT, SCALE = np.array([5.0, -2.0, 1.0]), 3.7
@@ -30,44 +33,76 @@ def unit_diagonal(radius):
 # Metrics
 
 
-def test_identical_meshes_give_only_the_sampling_floor():
-    # Two independent draws of n uniform points on a surface of area S: near a point,
-    # the other draw is a planar Poisson process of density n / S, whose nearest
-    # point is at mean distance 0.5 sqrt(S / n) and beyond t with probability
-    # exp(-pi t^2 n / S). The sphere of unit diagonal has radius 1/(2 sqrt 3), S = pi/3.
-    n, area = 20_000, np.pi / 3
-    m = sp_sdf.mesh_metrics(placed(sphere()), placed(sphere()), samples=n)
-    assert m["chamfer"] == pytest.approx(0.5 * np.sqrt(area / n), rel=0.1)
-    # all 2n nearest distances below t, but for a chance of 2n exp(-pi t^2 n / S) = 1e-3
-    assert m["hausdorff"] < np.sqrt(np.log(2 * n / 1e-3) * area / (np.pi * n))
+def sagitta(mesh, radius):
+    """How far an inscribed polyhedral sphere falls inside the true one: radius minus
+    the distance from the centre to its nearest face plane."""
+    normal = mesh.face_normals
+    return radius - np.abs((normal * mesh.triangles[:, 0]).sum(1)).min()
+
+
+def test_a_mesh_against_itself_gives_zero():
+    mesh = placed(trimesh.load(ROOT / "shapes" / "creature_gt.ply"))
+    m = sp_sdf.mesh_metrics(mesh, mesh, samples=20_000)
+    assert m["chamfer"] < 1e-6 and m["hausdorff"] < 1e-6
     assert m["iou"] == 1.0
     assert m["components"] == 1
-    assert m["samples"] == n
+    assert m["samples"] == 20_000
 
 
-def test_concentric_spheres():
-    # gt is the bigger sphere, so distances are in units of its diagonal 2 R sqrt 3
+@pytest.mark.parametrize("n", [200, 20_000])
+def test_concentric_spheres_give_their_gap_at_any_sample_count(n):
+    # gt is the bigger sphere, so distances are in units of its diagonal 2 R sqrt 3.
+    # Every point of one polyhedral sphere is within its sagitta of the true sphere,
+    # so every distance is the gap up to the larger sagitta.
     r, R = 1.0, 1.2
-    m = sp_sdf.mesh_metrics(placed(sphere(r)), placed(sphere(R)), samples=50_000)
-    gap = (R - r) / unit_diagonal(R)
-    assert m["chamfer"] == pytest.approx(gap, rel=0.02)
-    # the farthest point also has the sideways gap to the nearest sample (about 0.01)
-    assert gap * 0.99 < m["hausdorff"] < gap * 1.03
-    # IoU = volume ratio; its sampling std is sqrt(p (1 - p) / n_union) ~ 0.0035, where
-    # n_union ~ 0.39 n of the points fall in the bigger ball (its share of the box)
-    assert m["iou"] == pytest.approx((r / R) ** 3, abs=0.012)
+    inner, outer = sphere(r), sphere(R)
+    m = sp_sdf.mesh_metrics(placed(inner), placed(outer), samples=n)
+    gap, tol = (R - r) / unit_diagonal(R), sagitta(outer, R) / unit_diagonal(R)
+    assert tol < 0.01 * gap
+    assert m["chamfer"] == pytest.approx(gap, abs=tol)
+    assert m["hausdorff"] == pytest.approx(gap, abs=tol)
+    # IoU = volume ratio, sampled: std sqrt(p (1 - p) / n_union), where n_union ~ 0.52 n
+    # of the points fall in the bigger ball (its share of its box)
+    p = inner.volume / outer.volume
+    assert m["iou"] == pytest.approx(p, abs=4 * np.sqrt(p * (1 - p) / (0.52 * n)) + 1e-9)
 
 
-def test_a_far_away_piece_is_a_component_and_the_hausdorff_distance():
+def test_a_cube_against_the_same_cube_shifted():
+    # A = [0,1]^3 and B = A + (d, 0, 0), gt diagonal sqrt 3. The farthest points are
+    # A's face x = 0 (and B's x = 1 + d), at distance d. The mean distance from A's
+    # surface (6 unit faces) to B's: face x = 0 at d; face x = 1 lies inside B, at
+    # min(d, distance to its square's edge), whose mean is the integral of
+    # P(edge distance > t) = (1 - 2t)^2 over [0, d]; the four side faces are on B's
+    # sides but for the strip x < d, at d - x (mean d^2 / 2 each). B to A is the same.
+    # IoU: the union of both boxes is exactly A or B, so IoU = (1 - d) / (1 + d).
+    d, n = 0.1, 20_000
+    a = trimesh.creation.box(bounds=[[0, 0, 0], [1, 1, 1]])
+    b = trimesh.creation.box(bounds=[[d, 0, 0], [1 + d, 1, 1]])
+    m = sp_sdf.mesh_metrics(placed(a), placed(b), samples=n)
+    mean = (d + (1 - (1 - 2 * d) ** 3) / 6 + 4 * d ** 2 / 2) / 6 / np.sqrt(3)
+    # sampling std of each directed mean: below the std of a distance in [0, d] / sqrt(n)
+    assert m["chamfer"] == pytest.approx(mean, abs=4 * d / np.sqrt(3) / np.sqrt(2 * n))
+    assert m["hausdorff"] == pytest.approx(d / np.sqrt(3), rel=1e-9)
+    p = (1 - d) / (1 + d)
+    assert m["iou"] == pytest.approx(p, abs=4 * np.sqrt(p * (1 - p) / n))
+    assert abs(m["iou"] - 0.9) > 0.05  # the ground truth's box alone would give 1 - d
+
+
+def test_a_far_away_piece_is_a_component_and_counts_in_the_iou():
     gt = sphere(1.0, subdivisions=4)
     blob = sphere(0.2, center=(3, 0, 0), subdivisions=3)
     pred = trimesh.util.concatenate([gt, blob])
-    m = sp_sdf.mesh_metrics(placed(pred), placed(gt), samples=50_000)
+    n = 50_000
+    m = sp_sdf.mesh_metrics(placed(pred), placed(gt), samples=n)
     assert m["components"] == 2
     # the blob's far side, at x = 3.2, is 2.2 from the gt's nearest point (1, 0, 0)
     assert m["hausdorff"] == pytest.approx(2.2 / unit_diagonal(1.0), rel=0.01)
-    # IoU is sampled in the ground truth's box, which the blob lies outside of
-    assert m["iou"] == 1.0
+    # the points are drawn in the union of both boxes, 4.2 x 2 x 2: the blob's share
+    # of that box is q, and IoU = gt / (gt + blob)
+    q = blob.volume * SCALE ** 3 / (16.8 * SCALE ** 3)
+    expected = gt.volume / (gt.volume + blob.volume)
+    assert m["iou"] == pytest.approx(expected, abs=4 * np.sqrt(q / n) / 0.25)
+    assert m["iou"] < 1
 
 
 def holed_sphere():
@@ -88,33 +123,25 @@ def winding_on_axis(h, z0):
     return (np.abs(h) < 1) - (1 - (z0 - h) / rim) / 2
 
 
-def test_winding_number_of_a_sphere_with_a_hole():
+def test_inside_a_sphere_with_a_hole():
     closed, holed, z0 = holed_sphere()
     assert closed.is_watertight and not holed.is_watertight
-    h = np.array([-1.5, -0.9, -0.5, 0.0, 0.5, 0.85])
+    h = np.array([-1.5, -0.9, -0.5, 0.0, 0.5, 1.2])
     points = np.stack([0 * h, 0 * h, h], 1)
     expected = winding_on_axis(h, z0)
     assert expected[3] == pytest.approx((1 + z0) / 2)  # at the centre: the cap's share
-    # the exact sum of solid angles, then the tree's approximation (error < ~0.06),
-    # which goes to the exact sum as beta grows
-    tri = holed.triangles
-    exact = [sp_sdf.solid_angle(tri[:, 0] - p, tri[:, 1] - p, tri[:, 2] - p).sum() / (4 * np.pi)
-             for p in points]
-    assert exact == pytest.approx(expected, abs=1e-3)
-    assert sp_sdf.winding_number(holed, points) == pytest.approx(expected, abs=0.03)
-    assert sp_sdf.winding_number(holed, points, beta=6) == pytest.approx(expected, abs=0.005)
-    # away from the hole (z < 0), where its share is below (1 - z0) / 2 = 0.04 (at the
-    # centre): ~1 inside, ~0 outside, up to that share and the tree's error
+    assert np.all(np.abs(expected - 0.5) > 0.3)  # no point near the threshold
+    assert list(sp_sdf.inside(holed, points)) == list(expected > 0.5)
+    # away from the hole (z < 0), where its share is below (1 - z0) / 2 = 0.04
     rng = np.random.default_rng(0)
     direction = rng.normal(size=(2000, 3))
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     direction = direction[direction[:, 2] < 0]
-    w_in = sp_sdf.winding_number(holed, direction * rng.uniform(0, 0.9, (len(direction), 1)))
-    w_out = sp_sdf.winding_number(holed, direction * rng.uniform(1.1, 3, (len(direction), 1)))
-    assert np.abs(w_in - 1).max() < 0.08 and np.abs(w_out).max() < 0.08
+    assert sp_sdf.inside(holed, direction * rng.uniform(0, 0.95, (len(direction), 1))).all()
+    assert not sp_sdf.inside(holed, direction * rng.uniform(1.05, 3, (len(direction), 1))).any()
 
 
-def test_iou_of_a_mesh_with_a_hole():
+def test_iou_against_an_open_ground_truth():
     closed = sphere(subdivisions=4)
     removed = closed.triangles_center[:, 2] > 0.9  # 5 % of the faces
     holed = trimesh.Trimesh(closed.vertices, closed.faces[~removed], process=False)
@@ -124,7 +151,7 @@ def test_iou_of_a_mesh_with_a_hole():
     # there. So only the cap above z0 can be lost: volume pi h^2 (3 - h) / 3, h = 1 - z0.
     z0 = closed.vertices[closed.faces[removed], 2].min()
     lost = np.pi * (1 - z0) ** 2 * (2 + z0) / 3 / (4 * np.pi / 3)
-    iou = sp_sdf.mesh_metrics(placed(holed), placed(closed), samples=20_000)["iou"]
+    iou = sp_sdf.mesh_metrics(placed(closed), placed(holed), samples=20_000)["iou"]
     assert 1 - lost - 0.003 < iou <= 1  # 0.003: 3 sampling std of the lost share
 
 
