@@ -72,7 +72,7 @@ class Settings:
     batch: int = knob(10_000, "surface points per step; as many off-surface points are drawn "
                               "uniformly in [-1,1]^3 (the report: 250,000 on a GPU)", ge=1)
     chunk: int = knob(2 ** 15, "points (surface and off-surface) evaluated at once in a step: "
-                               "memory grows with this, not with --batch", ge=1)
+                               "memory grows with this, and only 200 bytes a point with --batch", ge=1)
     # Learning rates, chosen on the creature (500 steps, 10k + 10k points, SP exp, the 2^19
     # table then; Chamfer at 128^3): table/MLP 1e-2/1e-3 gave 0.0103 with a blob on the
     # back, 3e-3/1e-3 0.0070, 1e-3/1e-3 0.0069 but 5 pieces, 3e-3/3e-3 0.0074 with a rough
@@ -140,7 +140,8 @@ class Settings:
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
     lipschitz: float = knob(2.0, "meshing computes f point by point only where the surface can be "
                                  "if |grad f| <= this (0: at every grid point)", ge=0)
-    samples: int = knob(100_000, "points sampled for each metric (Chamfer, Hausdorff, IoU)", ge=1)
+    samples: int = knob(100_000, "points sampled for each metric (Chamfer, Hausdorff, IoU)", ge=1,
+                        le=10_000_000)
 
     def __post_init__(self):
         for chooser, presets in (("loss", LOSS_PRESETS), ("noise", SCHEDULE_PRESETS)):
@@ -656,9 +657,9 @@ def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None):
     term's mean is weighted by the chunk's share of the points it averages over, so
     that the chunks' terms add up to the batch's."""
     n_off = len(f) - n_surface
-    on, off = (n_surface, n_off) if batch is None else (batch, batch)
-    share = dict(surface=n_surface / on, normal=n_surface / on, eikonal=len(f) / (on + off),
-                 offsurface=n_off / off, heat=n_off / off)
+    share = dict.fromkeys(LOSS_TERMS, 1.0) if batch is None else dict(
+        surface=n_surface / batch, normal=n_surface / batch, eikonal=len(f) / (2 * batch),
+        offsurface=n_off / batch, heat=n_off / batch)
     f_off, grad_off = f[n_surface:], grad[n_surface:]
     compute = dict(surface=lambda: surface_loss(f[:n_surface]),
                    normal=lambda: normal_loss(grad[:n_surface], normals),
@@ -769,26 +770,33 @@ def keep_freed_memory():
 
 
 def memory_needed(s: Settings, dim=3):
-    """Roughly the bytes a run needs beyond Python and PyTorch themselves, as (training,
-    meshing). Training keeps each chunk's arrays for the backward pass: per point
-    about 16 F + 32 bytes for each of the 2^dim corners of every level (index,
-    values, lerps) and 36 bytes per hidden unit (activations, slopes, their
-    gradients, and the memory the allocator keeps between chunks), as tests/bench.py
-    measures; and the parameters five times over (values, gradient, Adam's two
-    averages, the table's gradient as it is summed).
-    Meshing holds the grid's float32 values about three times (the grid, its copy,
+    """Roughly the bytes a run needs beyond Python and PyTorch themselves, by part.
+    `chunk`: the arrays a chunk keeps for the backward pass, per point about 16 F + 32
+    bytes for each of the 2^dim corners of every level (index, values, lerps) and 36
+    bytes per hidden unit (activations, slopes, their gradients, and what the
+    allocator keeps between chunks), as tests/bench.py measures. `batch`: the batch's
+    points, normals and noisy queries. `parameters`: the parameters five times over
+    (values, gradient, Adam's two averages, the table's gradient as it is summed).
+    `meshing`: the grid's float32 values about three times (the grid, its copy,
     marching cubes' work)."""
-    rows = min(s.chunk, 2 * s.batch)
     per_point = s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers
     table = s.features * s.levels * min(2 ** s.log2_table, (s.finest_res + 1) ** dim)
     mlp = (dim + s.levels * s.features + s.hidden * (s.layers + 1)) * s.hidden
-    return rows * per_point + 5 * 4 * (table + mlp), 3 * 4 * s.resolution ** 3
+    return dict(chunk=min(s.chunk, 2 * s.batch) * per_point, batch=200 * s.batch,
+                parameters=5 * 4 * (table + mlp), meshing=3 * 4 * s.resolution ** 3)
+
+
+MEMORY_PARTS = dict(  # what each part of memory_needed() is, and the options that shrink it
+    chunk=("the chunks", "--chunk"), batch=("the batch", "--batch"),
+    parameters=("the parameters and Adam's state", "--log2-table, --levels or --features"),
+    meshing=("the grid", "--resolution"))
 
 
 def memory_available(device):
     """Free bytes on the device: the GPU's own memory for CUDA, else the machine's
     (Linux's MemAvailable; None where it cannot be read)."""
     if device.type == "cuda":
+        torch.cuda.empty_cache()  # what PyTorch keeps cached is free for it
         return torch.cuda.mem_get_info(device)[0]
     try:
         with open("/proc/meminfo") as f:
@@ -798,24 +806,34 @@ def memory_available(device):
 
 
 def check_memory(s: Settings, device, dim=3):
-    """Refuse, before anything is computed, settings that would not fit in memory."""
-    training, meshing = memory_needed(s, dim)
-    available = memory_available(device)
-    for need, what, options in ((training, f"training ({min(s.chunk, 2 * s.batch)} points a chunk)",
-                                 "--chunk (or --hidden, --layers, --log2-table)"),
-                                (meshing, f"meshing at --resolution {s.resolution}", "--resolution")):
-        if available is not None and need > available:
-            raise UserError(f"{what} needs about {need / 2 ** 30:.1f} GB of memory, but {device.type} "
-                            f"has {available / 2 ** 30:.1f} GB available: lower {options}")
+    """Refuse, before anything is computed, settings that would not fit in memory:
+    training on the device, meshing in the machine's memory (marching cubes runs there)."""
+    need = memory_needed(s, dim)
+    for what, parts, where in (("training", ("chunk", "batch", "parameters"), device),
+                               (f"meshing at --resolution {s.resolution}", ("meshing",), torch.device("cpu"))):
+        total, available = sum(need[p] for p in parts), memory_available(where)
+        if available is not None and total > available:
+            biggest = max(parts, key=need.get)
+            name, options = MEMORY_PARTS[biggest]
+            raise UserError(f"{what} needs about {total / 2 ** 30:.1f} GB of memory, "
+                            f"{need[biggest] / 2 ** 30:.1f} GB of it for {name}, but {where.type} has "
+                            f"{available / 2 ** 30:.1f} GB available: lower {options}")
 
 
 def out_of_memory(s: Settings, device, dim=3):
     """The error line for running out of memory all the same."""
-    training, meshing = memory_needed(s, dim)
-    available = memory_available(device)
-    have = "" if available is None else f", {available / 2 ** 30:.1f} GB available now"
-    return (f"out of memory on {device.type} (estimated: training {training / 2 ** 30:.1f} GB, "
-            f"meshing {meshing / 2 ** 30:.1f} GB{have}): lower --chunk, --resolution or --log2-table")
+    need, available = memory_needed(s, dim), memory_available(device)
+    parts = ", ".join(f"{MEMORY_PARTS[p][0]} {v / 2 ** 30:.1f} GB" for p, v in need.items())
+    have = "" if available is None else f"; {available / 2 ** 30:.1f} GB available now"
+    return (f"out of memory on {device.type} (estimated: {parts}{have}): "
+            f"lower --chunk, --resolution or --log2-table")
+
+
+def is_out_of_memory(error):
+    """PyTorch reports a failed allocation on the CPU as a RuntimeError, on a GPU as
+    torch.OutOfMemoryError."""
+    return (isinstance(error, (MemoryError, torch.OutOfMemoryError))
+            or "can't allocate memory" in str(error) or "out of memory" in str(error))
 
 
 def make_optimizer(field, s: Settings):
@@ -853,10 +871,10 @@ def training_step(field, opt, points, normals, s: Settings, alpha):
         if terms:  # a chunk of off-surface points only has no terms of the surface's
             sum(terms.values()).backward()
         for name, term in terms.items():
-            totals[name] = totals.get(name, 0.0) + term.item()
+            totals[name] = totals.get(name, 0.0) + term.detach()
     clip_gradient(field.parameters(), 1.0)  # as the official SP code
     opt.step()
-    return totals
+    return {name: total.item() for name, total in totals.items()}
 
 
 def clip_gradient(parameters, max_norm):
@@ -967,8 +985,8 @@ def mesh_metrics(pred, gt, samples=100_000, seed=0):
     Distances are exact point-to-triangle distances, so a mesh against itself gives 0
     and values near the report's 1e-4 can be resolved with 100k samples. The official
     evaluation (eval.py of [1]'s code) measures from each of 5M samples to the nearest
-    of 5M samples of the other mesh: that adds a floor of about 0.5 sqrt(area / 5M)
-    even for identical meshes, 2e-4 for the armadillo at unit diagonal."""
+    of 5M samples of the other mesh, which adds a floor of about 0.5 sqrt(area / 5M)
+    even for identical meshes: its numbers read a little higher than these."""
     center, scale = gt.bounds.mean(0), 1 / np.linalg.norm(gt.extents)
     pred, gt = scaled(pred, center, scale), scaled(gt, center, scale)
     to_gt = surface_distances(pred, gt, samples, seed)
@@ -1286,18 +1304,20 @@ def write_atomic(path, write):
 
 def write_outputs(out, writers):
     """Write each output {name: write(tmp_path)} into the folder `out` with write_atomic.
-    A full disk ends the run with a UserError that says which outputs are complete."""
+    On a full disk the others are still tried, then a UserError says which are complete."""
     out.mkdir(exist_ok=True)
-    done = []
+    done, failed = [], []
     for name, write in writers.items():
         try:
             write_atomic(out / name, write)
+            done.append(name)
         except OSError as e:
             if e.errno not in (errno.ENOSPC, errno.EDQUOT):
                 raise
-            raise UserError(f"{out / name}: the disk is full ({e.strerror}), so it was not written; "
-                            f"complete in {out}: {', '.join(done) or 'nothing'}") from None
-        done.append(name)
+            failed.append(name)
+    if failed:
+        raise UserError(f"{out}: the disk is full, so {', '.join(failed)} could not be written; "
+                        f"complete: {', '.join(done) or 'nothing'}")
 
 
 def write_csv(path, rows):
@@ -1316,7 +1336,7 @@ def save_model(field, path):
     RuntimeError, a plain write as the OSError it is."""
     buffer = io.BytesIO()
     torch.save(field.state_dict(), buffer)
-    Path(path).write_bytes(buffer.getvalue())
+    Path(path).write_bytes(buffer.getbuffer())
 
 
 def prepare_out_dir(out, names, inputs):
@@ -1427,23 +1447,23 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
     print(f"meshed at {s.resolution}^3 in {time.perf_counter() - t0:.1f} s: "
         f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
     values, (u, v, normal) = sdf_slice(field, cloud)
+    name = Path(input_path).name
+    write_outputs(Path(out), {  # the small files first, the model (the largest) last
+        "settings.json": lambda tmp: write_json(tmp, dict(input=str(input_path), **dataclasses.asdict(s))),
+        "losses.csv": lambda tmp: write_csv(tmp, log),
+        "mesh.ply": lambda tmp: mesh.export(tmp),
+        "losses.png": lambda tmp: plot_losses(log, tmp),
+        "slice.png": lambda tmp: plot_slice(values, tmp, title=f"{name}: f on the plane {normal} = 0",
+                                            labels=(u, v)),
+        "preview.png": lambda tmp: render_preview(mesh, tmp, title=name),
+        "model.pt": lambda tmp: save_model(field, tmp)})
     metrics = None
     if cloud.gt_mesh is not None:
         t0 = time.perf_counter()
         metrics = dict(mesh_metrics(mesh, cloud.gt_mesh, s.samples), train_seconds=round(seconds, 1))
         print(f"metrics ({metrics['samples']} samples, {time.perf_counter() - t0:.0f} s): "
             + ", ".join(f"{k} {metrics[k]:.4g}" for k in ("chamfer", "hausdorff", "iou", "components")))
-    name = Path(input_path).name
-    write_outputs(Path(out), {
-        "mesh.ply": lambda tmp: mesh.export(tmp),
-        "losses.csv": lambda tmp: write_csv(tmp, log),
-        "settings.json": lambda tmp: write_json(tmp, dict(input=str(input_path), **dataclasses.asdict(s))),
-        "model.pt": lambda tmp: save_model(field, tmp),
-        "losses.png": lambda tmp: plot_losses(log, tmp),
-        "slice.png": lambda tmp: plot_slice(values, tmp, title=f"{name}: f on the plane {normal} = 0",
-                                            labels=(u, v)),
-        "preview.png": lambda tmp: render_preview(mesh, tmp, title=name),
-        **({} if metrics is None else {"metrics.json": lambda tmp: write_json(tmp, metrics)})})
+        write_outputs(Path(out), {"metrics.json": lambda tmp: write_json(tmp, metrics)})
     print(f"wrote {out}/")
     return dict(field=field, mesh=mesh, log=log, metrics=metrics, train_seconds=seconds)
 
@@ -1497,7 +1517,9 @@ def main(argv=None):
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
-    except (MemoryError, torch.OutOfMemoryError):
+    except (MemoryError, RuntimeError) as e:
+        if not is_out_of_memory(e):
+            raise
         print(f"error: {out_of_memory(s, device)}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:

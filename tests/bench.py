@@ -341,7 +341,6 @@ def step_memory(path, model, rows):
     """Run in a fresh process: how much a training step of `rows` points (surface and
     off-surface) adds to the process's peak resident memory, in bytes, for the
     implementation `path` (sp_sdf or the straightforward one) of the model `model`."""
-    import resource
     s = sp_sdf.Settings(batch=rows // 2, chunk=rows, **model)
     torch.set_flush_denormal(True)
     sp_sdf.keep_freed_memory()
@@ -349,16 +348,25 @@ def step_memory(path, model, rows):
     points, normals, _ = creature_data(s)
     # a tiny step first: Adam's averages and the parameters' gradients now exist
     step(field, opt, points, normals, dataclasses.replace(s, batch=8, chunk=16), 0.01)
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before = peak_memory()
     step(field, opt, points, normals, s, 0.01)
-    return (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024
+    return peak_memory() - before
+
+
+def peak_memory():
+    """This process's peak resident memory in bytes (Linux's VmHWM: unlike ru_maxrss,
+    it starts afresh in a new process instead of carrying its parent's)."""
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmHWM"))
 
 
 MEMORY_RUN = """
-import resource, runpy, sys
+import runpy, sys
 sys.argv = {argv!r}
 runpy.run_path(sys.argv[0], run_name="__main__")
-print(f"peak {{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}}")
+sys.path.insert(0, {tests!r})
+import bench
+print("peak", bench.peak_memory())
 """
 
 
@@ -373,8 +381,8 @@ def bench_memory():
     print(f"memory per point of a training step (growth of peak memory from {small} to {large} points):")
     for label, model in models.items():
         s = sp_sdf.Settings(**model)
-        estimate = (sp_sdf.memory_needed(dataclasses.replace(s, chunk=large))[0]
-                    - sp_sdf.memory_needed(dataclasses.replace(s, chunk=small))[0]) / (large - small)
+        estimate = (sp_sdf.memory_needed(dataclasses.replace(s, chunk=large))["chunk"]
+                    - sp_sdf.memory_needed(dataclasses.replace(s, chunk=small))["chunk"]) / (large - small)
         cells = []
         for path in ("sp_sdf", "straightforward"):
             grown = []
@@ -389,16 +397,17 @@ def bench_memory():
                                                           "paper", "--iters", "3"])):
             argv = [str(ROOT / "sp_sdf.py"), *args, "--out", str(Path(tmp) / "out")]
             t0 = time.perf_counter()
-            r = subprocess.run([sys.executable, "-c", MEMORY_RUN.format(argv=argv)], capture_output=True,
-                               text=True, check=True)
+            script = MEMORY_RUN.format(argv=argv, tests=str(ROOT / "tests"))
+            r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
             peak = int(r.stdout.split("peak ")[-1])
             print(f"peak resident memory, {label}: {peak / 2 ** 30:.2f} GB ({time.perf_counter() - t0:.0f} s)")
 
 
 MESH_512 = """
-import resource, sys, time, torch
+import sys, time, torch
 sys.path.insert(0, {root!r})
-import sp_sdf
+sys.path.insert(0, {root!r} + "/tests")
+import sp_sdf, bench
 s = sp_sdf.Settings(iters=150, noise="exp")
 cloud = sp_sdf.load_input({root!r} + "/shapes/creature.xyz", s)
 field, _ = sp_sdf.train(cloud, s, progress=False)
@@ -406,7 +415,7 @@ t0 = time.perf_counter()
 mesh = sp_sdf.extract_mesh(sp_sdf.evaluate_grid(field, 512), cloud)
 print(f"meshing at 512^3 (creature, {{s.iters}} steps, {{len(mesh.faces)}} faces): "
       f"{{time.perf_counter() - t0:.0f}} s, peak resident memory of the process "
-      f"{{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20:.2f}} GB", flush=True)
+      f"{{bench.peak_memory() / 2 ** 30:.2f}} GB", flush=True)
 """
 
 FIRST_STEP = """

@@ -171,7 +171,7 @@ def test_settings_that_cannot_fit_in_memory_are_refused_before_anything_runs(tmp
     out = tmp_path / "out"
     huge = ["--batch", str(10 ** 9), "--chunk", str(10 ** 9)]  # terabytes
     expect_error(capsys, [str(sphere_xyz), "--out", str(out), *huge],
-                 ["training", "needs about", "GB of memory", "available", "--chunk"], out)
+                 ["training", "needs about", "GB of memory", "for the chunks", "available", "lower --chunk"], out)
     assert not out.exists()
 
 
@@ -179,8 +179,15 @@ def test_a_grid_that_cannot_fit_is_refused(tmp_path, capsys, sphere_xyz, monkeyp
     monkeypatch.setattr(sp_sdf, "memory_available", lambda device: 2 ** 30)
     # 512^3 float32 values, held about three times: 1.5 GB
     expect_error(capsys, [str(sphere_xyz), "--out", str(tmp_path / "out"), "--resolution", "512"],
-                 ["meshing", "--resolution 512", "1.5 GB", "1.0 GB available", "lower --resolution"],
-                 tmp_path / "out")
+                 ["meshing", "--resolution 512", "1.5 GB", "the grid", "1.0 GB available",
+                  "lower --resolution"], tmp_path / "out")
+
+
+def test_a_table_that_cannot_fit_names_the_table(tmp_path, capsys, sphere_xyz, monkeypatch):
+    monkeypatch.setattr(sp_sdf, "memory_available", lambda device: 2 ** 30)
+    # 16 levels x 2^22 rows x 2 features, five float32 copies: 2.5 GB
+    expect_error(capsys, [str(sphere_xyz), "--out", str(tmp_path / "out"), "--log2-table", "22"],
+                 ["training", "the parameters", "--log2-table"], tmp_path / "out")
 
 
 def test_running_out_of_memory_during_training_is_one_error_line(tmp_path, capsys, sphere_xyz, monkeypatch):
@@ -188,11 +195,19 @@ def test_running_out_of_memory_during_training_is_one_error_line(tmp_path, capsy
         raise torch.OutOfMemoryError("CUDA out of memory. Tried to allocate 2.00 GiB")
     monkeypatch.setattr(sp_sdf, "train", train)
     expect_error(capsys, [str(sphere_xyz), "--out", str(tmp_path / "out")],
-                 ["out of memory", "estimated", "training", "--chunk"], tmp_path / "out")
+                 ["out of memory", "estimated", "the chunks", "--chunk"], tmp_path / "out")
+
+
+def test_a_real_allocation_that_fails_is_one_error_line(tmp_path, capsys, sphere_xyz, monkeypatch):
+    """With the estimate out of the way, a batch of 10^11 points (800 GB of indices):
+    PyTorch's CPU allocator raises a RuntimeError, which must not become a traceback."""
+    monkeypatch.setattr(sp_sdf, "check_memory", lambda *args: None)
+    expect_error(capsys, [str(sphere_xyz), "--out", str(tmp_path / "out"), "--batch", str(10 ** 11)],
+                 ["out of memory", "--chunk"], tmp_path / "out")
 
 
 MEASURE_STEP = """
-import resource, sys, torch
+import sys, torch
 sys.path.insert(0, {root!r})
 import sp_sdf
 n = {n}
@@ -203,12 +218,15 @@ field = sp_sdf.SDFField(s)
 opt = sp_sdf.make_optimizer(field, s)
 points = torch.nn.functional.normalize(torch.randn(1000, 3), dim=1) / 2
 sp_sdf.training_step(field, opt, points, 2 * points, sp_sdf.Settings(batch=8, chunk=16), 0.01)
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+def peak():  # this process's peak resident memory (ru_maxrss would carry the parent's)
+    return next(int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmHWM"))
+before = peak()
 sp_sdf.training_step(field, opt, points, 2 * points, s, 0.01)
-print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024)
+print(peak() - before)
 """
 
 
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads Linux's VmHWM")
 def test_the_memory_estimate_bounds_what_a_step_takes():
     """The estimate's bytes per point against the peak memory of real steps of two
     chunk sizes, each in a fresh process: not below it, and not twice it."""
@@ -219,8 +237,8 @@ def test_the_memory_estimate_bounds_what_a_step_takes():
         grown[n] = int(r.stdout)
     measured = (grown[16384] - grown[4096]) / (16384 - 4096)
     s = sp_sdf.Settings()
-    estimated = (sp_sdf.memory_needed(dataclasses.replace(s, chunk=16384))[0]
-                 - sp_sdf.memory_needed(dataclasses.replace(s, chunk=4096))[0]) / (16384 - 4096)
+    estimated = (sp_sdf.memory_needed(dataclasses.replace(s, chunk=16384))["chunk"]
+                 - sp_sdf.memory_needed(dataclasses.replace(s, chunk=4096))["chunk"]) / (16384 - 4096)
     assert measured < estimated < 2 * measured
 
 
@@ -236,13 +254,15 @@ def test_a_full_disk_is_one_error_line_that_says_what_is_complete(tmp_path, caps
     assert e.value.code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), lines
-    for words in ("model.pt", "disk is full", "complete", "mesh.ply, losses.csv, settings.json"):
+    complete = ["settings.json", "losses.csv", "mesh.ply", "losses.png", "slice.png", "preview.png"]
+    for words in ("disk is full", "model.pt could not be written", "complete: " + ", ".join(complete)):
         assert words in lines[0]
-    assert sorted(p.name for p in out.iterdir()) == ["losses.csv", "mesh.ply", "settings.json"]
+    assert sorted(p.name for p in out.iterdir()) == sorted(complete)  # and no temporary files
 
 
 def test_a_real_full_disk(tmp_path, sphere_xyz):
-    """A 2 MB filesystem: the mesh, the log and the settings fit, the 7 MB model does not."""
+    """A 2 MB filesystem: the mesh, the log, the settings and the pictures fit, the 7 MB
+    model does not."""
     disk = tmp_path / "disk"
     disk.mkdir()
     if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(disk)],
@@ -255,6 +275,7 @@ def test_a_real_full_disk(tmp_path, sphere_xyz):
         assert r.returncode == 2, r.stderr
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and "model.pt" in lines[0] and "disk is full" in lines[0], r.stderr
-        assert sorted(p.name for p in (disk / "o").iterdir()) == ["losses.csv", "mesh.ply", "settings.json"]
+        assert sorted(p.name for p in (disk / "o").iterdir()) == ["losses.csv", "losses.png", "mesh.ply",
+                                                                 "preview.png", "settings.json", "slice.png"]
     finally:
         subprocess.run(["umount", str(disk)], check=True)
