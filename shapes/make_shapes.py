@@ -270,6 +270,13 @@ def sdf_knot(p):
     return sd_tube(p, pts, tree, KNOT_TUBE)
 
 
+def sdf_torus(p):
+    """A ring (exact SDF): its hole, 0.7 across, lies inside the sphere a fit starts
+    from, which a fit has to empty."""
+    ring = np.hypot(np.hypot(p[:, 0], p[:, 1]) - 0.5, p[:, 2])
+    return ring - 0.15
+
+
 def sdf_bracket(p):
     """An L-shaped mounting bracket with sharp edges: a base plate and an
     upright plate (both 0.12 thick), a triangular stiffening rib (0.08 thick),
@@ -294,7 +301,7 @@ def sdf_bracket(p):
 # Every shipped shape: SHAPES[name].sdf, .description, .genus (of the closed
 # surface, which is one connected piece), .n_points (in the .xyz file),
 # .voxel (grid spacing for the ground-truth mesh, chosen so that each .ply is
-# about 1.1 MB and all of shapes/ stays under 15 MB), .bounds (box the grid
+# about 1.1 MB and all of shapes/ stays under 17 MB), .bounds (box the grid
 # covers; the shape must not touch it).
 Shape = namedtuple("Shape", "sdf description genus n_points voxel bounds")
 
@@ -313,6 +320,8 @@ SHAPES = {
     "knot": Shape(sdf_knot, "trefoil knot tube, strands pass close to each "
                   "other", 1, 30000, 0.015,
                   ((-0.82, -0.82, -0.32), (0.82, 0.82, 0.32))),
+    "torus": Shape(sdf_torus, "ring of radius 0.5 and thickness 0.3: a hole in the "
+                   "middle", 1, 20000, 0.012, ((-0.7, -0.7, -0.2), (0.7, 0.7, 0.2))),
     "bracket": Shape(sdf_bracket, "L-bracket with holes, a slot and a rib: "
                      "sharp edges and corners", 5, 30000, 0.0147,
                      ((-0.76, -0.51, -0.56), (0.76, 0.51, 0.56))),

@@ -44,7 +44,7 @@ def test_shipped_sizes_stay_small():
         assert (SHAPES_DIR / f"{name}_gt.ply").stat().st_size < 1_600_000
     total = sum(p.stat().st_size for p in SHAPES_DIR.rglob("*") if p.is_file()
                 and "__pycache__" not in p.parts)
-    assert total < 15_000_000
+    assert total < 17_000_000
 
 
 @pytest.mark.parametrize("name", NAMES)

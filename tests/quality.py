@@ -1,0 +1,71 @@
+"""Reconstruction quality of sp_sdf.py's defaults (not a test: pytest does not collect it).
+
+    python tests/quality.py                           # shipped shapes and ../shared/data
+    python tests/quality.py --data ~/meshes           # the report's meshes from a folder
+    python tests/quality.py --only torus armadillo    # some of the inputs
+
+Fits each input with the default settings and with `--noise none` (seed 0, as
+`python sp_sdf.py INPUT` would), and prints one Markdown table: Chamfer, Hausdorff and
+IoU against the ground truth, the number of pieces (and the ground truth's), and the
+training time. The shipped shapes come with their ground truth (shapes/NAME_gt.ply);
+a mesh input is its own. The report's meshes are not shipped: inputs missing from the
+data folder are skipped with a message (the tutorial says where to download them).
+"""
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import sp_sdf  # noqa: E402
+
+SHIPPED = ["torus", "creature", "cage", "knot", "comb"]
+REPORT = {"armadillo": "armadillo.obj", "cow": "cow.obj", "robot dog": "robotdog.obj",
+          "bunny": "stanford-bunny.obj"}
+VARIANTS = {"default": {}, "--noise none": dict(noise="none")}
+
+
+def inputs(data):
+    """(name, input path, ground-truth path) of every input that is there."""
+    found = [(name, ROOT / "shapes" / f"{name}.xyz", ROOT / "shapes" / f"{name}_gt.ply")
+             for name in SHIPPED]
+    for name, file in REPORT.items():
+        path = Path(data) / file
+        if path.is_file():
+            found.append((name, path, path))
+        else:
+            print(f"skipped {name}: {path} not found", flush=True)
+    return found
+
+
+def fit(path, gt, changes, out):
+    """sp_sdf's whole run on one input (train, mesh, measure) into the folder `out`."""
+    s = sp_sdf.Settings(**changes)
+    cloud = sp_sdf.load_input(str(path), s)
+    cloud.gt_mesh = sp_sdf.read_mesh(Path(gt))
+    result = sp_sdf.run(cloud, s, out, path)
+    return result["metrics"], sp_sdf.components(cloud.gt_mesh)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", default=str(ROOT.parent / "shared" / "data"),
+                   help="folder with the report's meshes (default: ../shared/data)")
+    p.add_argument("--only", nargs="+", metavar="NAME", help="only these inputs")
+    args = p.parse_args()
+    todo = [i for i in inputs(args.data) if not args.only or i[0] in args.only]
+    rows = ["| input | settings | Chamfer | Hausdorff | IoU | pieces (truth) | train s |",
+            "|---|---|---:|---:|---:|---:|---:|"]
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, path, gt in todo:
+            for label, changes in VARIANTS.items():
+                print(f"--- {name}, {label}", flush=True)
+                m, truth = fit(path, gt, changes, Path(tmp) / f"{name}-{len(rows)}")
+                rows.append(f"| {name} | {label} | {m['chamfer']:.4g} | {m['hausdorff']:.4g} | "
+                            f"{m['iou']:.4f} | {m['components']} ({truth}) | {m['train_seconds']:.0f} |")
+    print("\n".join(rows))
+
+
+if __name__ == "__main__":
+    main()
