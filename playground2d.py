@@ -138,7 +138,10 @@ def boundary_points(shape, n, seed=0):
 # sp_sdf.py's defaults, scaled to the plane: fewer, coarser levels and a smaller table
 # (a 2D shape has far less detail than a 3D scan), 1000 + 1000 points a step.
 # The CPU: models this small gain nothing from a GPU.
-SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=1000, iters=300, device="cpu")
+# The 2D shapes fill most of the box: from sp_sdf's small initial circle (radius 0.1) 300
+# steps leave their inside too shallow, so the plane starts from a circle of radius 0.5.
+SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=1000, iters=300, device="cpu",
+                init_radius=0.5)
 GRID = 256  # the exact and the learned field are compared on GRID x GRID points
 
 

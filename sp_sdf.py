@@ -99,9 +99,9 @@ class Settings:
     noise: str = knob("exp", "SP schedule of alpha: none, exp (decay), constant, sine",
                       choices=("none", "exp", "constant", "sine"))
     alpha: float | None = knob(None, "SP noise standard deviation at the start, as a fraction of "
-                                     "the bounding-box diagonal [exp, constant 0.02; sine 0.4]", ge=0)
+                                     "the bounding-box diagonal [exp 0.2, constant 0.02, sine 0.4]", ge=0)
     sp_frac: float | None = knob(None, "fraction of training with SP noise, after which alpha is "
-                                       "exactly 0 [exp, constant 1/3; sine 0.5]", ge=0, le=1)
+                                       "exactly 0 [exp 0.5, constant 1/3, sine 0.5]", ge=0, le=1)
     exp_floor: float = knob(0.01, "exp: alpha decays to this fraction of its start over the SP phase",
                             gt=0, le=1)
     sine_cycles: float = knob(5.0, "sine: number of oscillations N_osc during the SP phase", ge=0)
@@ -131,7 +131,9 @@ class Settings:
     skip: int = knob(0, "hidden layer that gets the input again (0: none; the paper preset: 4)", ge=0)
     activation: str = knob("softplus", "softplus (beta=100) or relu, eqs. (7)-(8)",
                            choices=("softplus", "relu"))
-    init_radius: float = knob(0.5, "geometric initialisation: the untrained field is the SDF of "
+    # 0.1 as the official code (its geoinit_bias): the smaller the untrained field's inside,
+    # the less empty space starts inside and has to be emptied.
+    init_radius: float = knob(0.1, "geometric initialisation: the untrained field is the SDF of "
                                    "a sphere of this radius", gt=0)
     # data and output
     input_noise: float = knob(0.0, "Gaussian noise added to the input points, as a fraction of "
@@ -164,21 +166,27 @@ LOSS_PRESETS = {  # the report's weights for (6); HotSpot's recommended ones for
     "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0),
     "hotspot": dict(w_surface=500.0, w_normal=0.0, w_eikonal=3.0, w_offsurface=0.0, w_heat=3.0),
 }
-# SP schedules. exp: the report's setup, 2 % of the diagonal decayed over the first third.
-# sine: the report's sine runs used alpha_init = 0.4 and T = 250 of 500 steps. Read in our
-# units that is a noise of std 0.4 * 1.9 = 0.76 in the [-1, 1] box: the hash grid is queried
-# almost anywhere, so in the first half of training only the MLP on the clean x can fit the
-# shape (smooth, coarse), and the grid adds detail once the noise is gone. It works: on the
-# creature (128^3, 500 steps) sine 0.4 gave Chamfer 0.0020, Hausdorff 0.0085, one piece and
-# no false surface between the legs; sine 0.02 gave 0.0060, 0.118 and a blob between the legs.
+# SP schedules. exp: 20 % of the diagonal decayed over the first half, where the report
+# used 2 % over the first third. At our budget (500 steps of 10k + 10k points) the hash grid
+# sees so little noise at 2 % that it fits the data locally within the first steps, while the
+# untrained field's sphere still covers empty space: that part is never emptied and stays as
+# a false surface (a blob in a torus's hole, between the creature's legs). At 20 % the
+# grid's queries scatter over a fifth of the box, so the MLP on the clean x has to fit the
+# coarse shape first, empty space included, and the grid adds the detail once the noise is
+# gone (tests/quality.py measures both). constant keeps the report's 2 % over a third.
+# sine: the report's sine runs used alpha_init = 0.4 and T = 250 of 500 steps: a noise of std
+# 0.4 * 1.9 = 0.76 in the [-1, 1] box, the same idea taken further.
 SCHEDULE_PRESETS = {
     "none": dict(alpha=0.0, sp_frac=0.0),
-    "exp": dict(alpha=0.02, sp_frac=1 / 3),
+    "exp": dict(alpha=0.2, sp_frac=0.5),
     "constant": dict(alpha=0.02, sp_frac=1 / 3),
     "sine": dict(alpha=0.4, sp_frac=0.5),
 }
+# The official code's GPU setup: its sizes, and SP at alpha 0.02 of the [0, 1] cube (2.1 % of
+# the shape's diagonal) held for the first quarter of training. (It also normalises the MLP's
+# weights, which this file does not.)
 PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
-                    log2_table=19)
+                    log2_table=19, noise="constant", alpha=0.021, sp_frac=0.25)
 
 
 def check_knob(f, value):

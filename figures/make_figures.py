@@ -34,7 +34,16 @@ K = "python sp_sdf.py shapes/knot.xyz"
 M = "python sp_sdf.py shapes/creature_gt.ply"  # a mesh: 250,000 points sampled from it
 O = "--out out/tutorial/"
 
+T = "python sp_sdf.py shapes/torus.xyz"
+REPORT_SP = "--alpha 0.02 --sp-frac 0.3333"  # the report's exp schedule
+
 EXPERIMENTS = {  # name: {panel label: command}
+    "defaults": {
+        "report's SP, sphere 0.5": f"{T} {REPORT_SP} --init-radius 0.5 {O}torus-report",
+        "report's SP, sphere 0.1": f"{T} {REPORT_SP} {O}torus-report-r01",
+        "alpha 0.2 over half, sphere 0.5": f"{T} --init-radius 0.5 {O}torus-default-r05",
+        "default: alpha 0.2, sphere 0.1": f"{T} {O}torus-default",
+    },
     "table1": {
         "baseline": f"{C} --noise none {O}creature-none",
         "SP (exp)": f"{C} {O}creature-exp",

@@ -45,15 +45,21 @@ def fit(path, gt, changes, out):
     cloud = sp_sdf.load_input(str(path), s)
     cloud.gt_mesh = sp_sdf.read_mesh(Path(gt))
     result = sp_sdf.run(cloud, s, out, path)
-    return result["metrics"], sp_sdf.components(cloud.gt_mesh)
+    truth = cloud.gt_mesh.copy()
+    truth.merge_vertices()  # OBJ files may repeat a vertex per face; components() needs them shared
+    return result["metrics"], sp_sdf.components(truth)
 
 
-def main():
+def parse_args(argv):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", default=str(ROOT.parent / "shared" / "data"),
                    help="folder with the report's meshes (default: ../shared/data)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="only these inputs")
-    args = p.parse_args()
+    return p.parse_args(argv)
+
+
+def main():
+    args = parse_args(sys.argv[1:])
     todo = [i for i in inputs(args.data) if not args.only or i[0] in args.only]
     rows = ["| input | settings | Chamfer | Hausdorff | IoU | pieces (truth) | train s |",
             "|---|---|---:|---:|---:|---:|---:|"]

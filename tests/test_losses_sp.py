@@ -75,7 +75,8 @@ def settings(noise, **kw):
 
 
 def test_schedule_defaults_follow_the_schedule_and_options_win():
-    assert (sp_sdf.Settings(noise="exp").alpha, sp_sdf.Settings(noise="exp").sp_frac) == (0.02, 1 / 3)
+    assert (sp_sdf.Settings(noise="exp").alpha, sp_sdf.Settings(noise="exp").sp_frac) == (0.2, 0.5)
+    assert (sp_sdf.Settings(noise="constant").alpha, sp_sdf.Settings(noise="constant").sp_frac) == (0.02, 1 / 3)
     assert (sp_sdf.Settings(noise="sine").alpha, sp_sdf.Settings(noise="sine").sp_frac) == (0.4, 0.5)
     assert sp_sdf.Settings(noise="sine", alpha=0.05, sp_frac=0.25).alpha == 0.05
     s = sp_sdf.Settings(noise="sine", iters=500)  # the report's T = 250 of 500 steps

@@ -8,6 +8,7 @@ import shlex
 import pytest
 
 import playground2d
+import quality
 import sp_sdf
 from conftest import ROOT
 
@@ -57,7 +58,7 @@ def test_every_command_parses(doc):
     found = commands(doc)
     assert found
     parsers = {"sp_sdf.py": sp_sdf.parse_args, "playground2d.py": playground2d.parse_args,
-               "figures/make_figures.py": make_figures.parse_args}
+               "figures/make_figures.py": make_figures.parse_args, "tests/quality.py": quality.parse_args}
     for argv in found:
         if argv[1] == "-m" or argv[1] == "tests/bench.py":  # pytest; the benchmark has no options
             continue
