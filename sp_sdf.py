@@ -166,16 +166,11 @@ LOSS_PRESETS = {  # the report's weights for (6); HotSpot's recommended ones for
     "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0),
     "hotspot": dict(w_surface=500.0, w_normal=0.0, w_eikonal=3.0, w_offsurface=0.0, w_heat=3.0),
 }
-# SP schedules. exp: 20 % of the diagonal decayed over the first half, where the report
-# used 2 % over the first third. At our budget (500 steps of 10k + 10k points) the hash grid
-# sees so little noise at 2 % that it fits the data locally within the first steps, while the
-# untrained field's sphere still covers empty space: that part is never emptied and stays as
-# a false surface (a blob in a torus's hole, between the creature's legs). At 20 % the
-# grid's queries scatter over a fifth of the box, so the MLP on the clean x has to fit the
-# coarse shape first, empty space included, and the grid adds the detail once the noise is
-# gone (tests/quality.py measures both). constant keeps the report's 2 % over a third.
-# sine: the report's sine runs used alpha_init = 0.4 and T = 250 of 500 steps: a noise of std
-# 0.4 * 1.9 = 0.76 in the [-1, 1] box, the same idea taken further.
+# SP schedules. exp: 20 % of the diagonal decayed over the first half, not the report's 2 %
+# over a third: at our 500 steps of 10k points, 2 % lets the hash grid fit the data locally
+# at once and keep the untrained sphere's inside as a false surface; at 20 % the MLP on the
+# clean x fits the coarse shape first (tutorial, section 6). constant keeps the report's
+# values; sine is the report's (alpha_init 0.4, T = half of training).
 SCHEDULE_PRESETS = {
     "none": dict(alpha=0.0, sp_frac=0.0),
     "exp": dict(alpha=0.2, sp_frac=0.5),
@@ -1426,14 +1421,18 @@ def parse_args(argv):
             raise UserError(f"{option}: expected a comma-separated list without repeats, got {values}")
         if knob_name in args:
             raise UserError(f"{option} sets --{knob_name} for each run: give one of them, not both")
-    base = {**(PAPER_PRESET if preset == "paper" else {}), **args}
+    paper = PAPER_PRESET if preset == "paper" else {}
     variants = {}
     for noise in noises or [None]:
         for loss in losses or [None]:
             name = "+".join(v for v in (noise, loss) if v) or "run"
             change = {k: v for k, v in (("noise", noise), ("loss", loss)) if v}
+            # the preset's alpha and SP phase belong to its own schedule, not to a compared one
+            schedule = noise or args.get("noise", paper.get("noise"))
+            own = {k: v for k, v in paper.items()
+                   if not (schedule != paper.get("noise") and k in ("alpha", "sp_frac"))}
             try:
-                variants[name] = Settings(**{**base, **change})
+                variants[name] = Settings(**{**own, **args, **change})
             except ValueError as e:
                 raise UserError(f"--compare: {e}" if change else str(e))
     return variants, inp, out or str(Path("out") / Path(inp).stem), gt

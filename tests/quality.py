@@ -9,7 +9,7 @@ Fits each input with the default settings and with `--noise none` (seed 0, as
 IoU against the ground truth, the number of pieces (and the ground truth's), and the
 training time. The shipped shapes come with their ground truth (shapes/NAME_gt.ply);
 a mesh input is its own. The report's meshes are not shipped: inputs missing from the
-data folder are skipped with a message (the tutorial says where to download them).
+data folder are skipped with a message (README.md says where to download them).
 """
 import argparse
 import sys

@@ -279,3 +279,14 @@ def test_a_real_full_disk(tmp_path, sphere_xyz):
                                                                  "preview.png", "settings.json", "slice.png"]
     finally:
         subprocess.run(["umount", str(disk)], check=True)
+
+
+def test_the_paper_presets_noise_belongs_to_its_own_schedule():
+    """--preset paper holds the official constant schedule (alpha 2.1 %, first quarter);
+    another schedule, named or compared, keeps its own alpha and SP phase."""
+    runs = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--compare", "constant,sine,exp"])[0]
+    assert [(s.alpha, s.sp_frac) for s in runs.values()] == [(0.021, 0.25), (0.4, 0.5), (0.2, 0.5)]
+    (sine,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--noise", "sine"])[0].values()
+    assert (sine.alpha, sine.sp_frac, sine.hidden) == (0.4, 0.5, 256)
+    (mine,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--alpha", "0.05"])[0].values()
+    assert (mine.noise, mine.alpha, mine.sp_frac) == ("constant", 0.05, 0.25)
