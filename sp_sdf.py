@@ -795,6 +795,10 @@ MEMORY_PARTS = dict(  # what each part of memory_needed() is, and the options th
     meshing=("the grid", "--resolution"))
 
 
+def gigabytes(n):
+    return f"{n / 2 ** 30:.1f} GB"
+
+
 def memory_available(device):
     """Free bytes on the device: the GPU's own memory for CUDA, else the machine's
     (Linux's MemAvailable; None where it cannot be read)."""
@@ -818,16 +822,16 @@ def check_memory(s: Settings, device, dim=3):
         if available is not None and total > available:
             biggest = max(parts, key=need.get)
             name, options = MEMORY_PARTS[biggest]
-            raise UserError(f"{what} needs about {total / 2 ** 30:.1f} GB of memory, "
-                            f"{need[biggest] / 2 ** 30:.1f} GB of it for {name}, but {where.type} has "
-                            f"{available / 2 ** 30:.1f} GB available: lower {options}")
+            raise UserError(f"{what} needs about {gigabytes(total)} of memory, {gigabytes(need[biggest])} "
+                            f"of it for {name}, but {where.type} has {gigabytes(available)} available: "
+                            f"lower {options}")
 
 
 def out_of_memory(s: Settings, device, dim=3):
     """The error line for running out of memory all the same."""
     need, available = memory_needed(s, dim), memory_available(device)
-    parts = ", ".join(f"{MEMORY_PARTS[p][0]} {v / 2 ** 30:.1f} GB" for p, v in need.items())
-    have = "" if available is None else f"; {available / 2 ** 30:.1f} GB available now"
+    parts = ", ".join(f"{MEMORY_PARTS[p][0]} {gigabytes(v)}" for p, v in need.items())
+    have = "" if available is None else f"; {gigabytes(available)} available now"
     return (f"out of memory on {device.type} (estimated: {parts}{have}): "
             f"lower --chunk, --resolution or --log2-table")
 

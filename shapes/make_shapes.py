@@ -271,8 +271,8 @@ def sdf_knot(p):
 
 
 def sdf_torus(p):
-    """A ring (exact SDF): its hole, 0.7 across, lies inside the sphere a fit starts
-    from, which a fit has to empty."""
+    """A ring (exact SDF): its hole, 0.7 across, is empty space around the centre,
+    where a fit's initial sphere sits, that the fit has to keep empty."""
     ring = np.hypot(np.hypot(p[:, 0], p[:, 1]) - 0.5, p[:, 2])
     return ring - 0.15
 

@@ -206,24 +206,8 @@ def test_a_real_allocation_that_fails_is_one_error_line(tmp_path, capsys, sphere
                  ["out of memory", "--chunk"], tmp_path / "out")
 
 
-MEASURE_STEP = """
-import sys, torch
-sys.path.insert(0, {root!r})
-import sp_sdf
-n = {n}
-s = sp_sdf.Settings(batch=n // 2, chunk=n)
-torch.set_flush_denormal(True)
-sp_sdf.keep_freed_memory()
-field = sp_sdf.SDFField(s)
-opt = sp_sdf.make_optimizer(field, s)
-points = torch.nn.functional.normalize(torch.randn(1000, 3), dim=1) / 2
-sp_sdf.training_step(field, opt, points, 2 * points, sp_sdf.Settings(batch=8, chunk=16), 0.01)
-def peak():  # this process's peak resident memory (ru_maxrss would carry the parent's)
-    return next(int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmHWM"))
-before = peak()
-sp_sdf.training_step(field, opt, points, 2 * points, s, 0.01)
-print(peak() - before)
-"""
+MEASURE_STEP = ("import sys; sys.path[:0] = [{root!r}, {tests!r}]; import bench; "
+                "print(bench.step_memory('sp_sdf', {{}}, {n}))")  # in a fresh process
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads Linux's VmHWM")
@@ -232,7 +216,8 @@ def test_the_memory_estimate_bounds_what_a_step_takes():
     chunk sizes, each in a fresh process: not below it, and not twice it."""
     grown = {}
     for n in (4096, 16384):
-        r = subprocess.run([sys.executable, "-c", MEASURE_STEP.format(root=str(ROOT), n=n)],
+        script = MEASURE_STEP.format(root=str(ROOT), tests=str(ROOT / "tests"), n=n)
+        r = subprocess.run([sys.executable, "-c", script],
                            capture_output=True, text=True, check=True)
         grown[n] = int(r.stdout)
     measured = (grown[16384] - grown[4096]) / (16384 - 4096)
