@@ -338,7 +338,7 @@ def experiment_losses(args, out):
     shape = args.shape or "star"
     fields, rows = {}, []
     for name, weights in LOSS_VARIANTS.items():
-        field = fit_2d(shape, settings_2d(args, noise="none", **weights))
+        field = fit_2d(shape, settings_2d(args, **{**weights, "noise": "none"}))
         fields[name] = field_on_grid(field)
         rows.append(dict(experiment="losses", shape=shape, variant=name, **metrics_2d(shape, fields[name])))
     panels(fields, shape, out / f"losses-{shape}.png", f"{shape}: each combination of loss terms, no SP")

@@ -88,16 +88,45 @@ class Settings:
     loss: str = knob("siren", "siren: surface + normal + eikonal + off-surface, eq. (6); "
                               "hotspot: surface + eikonal + heat, eq. (10), needs no normals",
                      choices=("siren", "hotspot"))
-    w_surface: float | None = knob(None, "weight of the surface loss (2) [siren 3e3, hotspot 500]", ge=0)
+    w_surface: float | None = knob(None, "weight of the surface loss (2) [siren 3e3, hotspot 350]", ge=0)
     w_normal: float | None = knob(None, "weight of the normal loss (3) [siren 1e2, hotspot 0]", ge=0)
-    w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) [siren 5, hotspot 3]", ge=0)
+    w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at the start [siren 5, "
+                                         "hotspot 1]", ge=0)
     w_offsurface: float | None = knob(None, "weight of the off-surface loss (5) [siren 1e2, hotspot 0]", ge=0)
-    w_heat: float | None = knob(None, "weight of the heat loss (9) [siren 0, hotspot 3]", ge=0)
+    w_heat: float | None = knob(None, "weight of the heat loss (9) at the start [siren 0, hotspot "
+                                      "320: the official code's 20 on its sum, see LOSS_PRESETS]", ge=0)
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
-    heat_lambda: float = knob(15.0, "lambda of the heat loss (9): exp(-2 lambda |f|)", gt=0)
+    heat_lambda: float | None = knob(None, "lambda of the heat loss (9), exp(-2 lambda |f|), at the "
+                                           "start [hotspot 3, siren 15]", gt=0)
+    # HotSpot's schedules (its configs/hotspot_nie.toml, ours too): a value is held for the
+    # first `hold` of training, then moves linearly to `ramp` times itself at the end. A
+    # small lambda at first makes the heat long-ranged, so it clears false surfaces far
+    # from the data; the growing lambda then sharpens it towards the distance (14)-(15).
+    eikonal_ramp: float | None = knob(None, "the eikonal weight ends at this times its start "
+                                            "[hotspot 10, siren 1]", gt=0)
+    eikonal_hold: float | None = knob(None, "... after holding it this fraction of training "
+                                            "[hotspot 0.2, siren 1]", ge=0, le=1)
+    heat_ramp: float | None = knob(None, "the heat weight ends at this times its start "
+                                         "[hotspot 0.1, siren 1]", gt=0)
+    heat_hold: float | None = knob(None, "... after holding it this fraction of training "
+                                         "[hotspot 0.8, siren 1]", ge=0, le=1)
+    lambda_ramp: float | None = knob(None, "lambda ends at this times its start "
+                                           "[hotspot 10, siren 1]", gt=0)
+    lambda_hold: float | None = knob(None, "... after holding it this fraction of training "
+                                           "[hotspot 0.2, siren 1]", ge=0, le=1)
+    # HotSpot's off-surface samples (the official code's too): half of them from a Gaussian
+    # at the origin, where the shape is, each weighted by uniform density / sampling
+    # density so that the heat term still estimates its mean over the box.
+    off_gaussian: float | None = knob(None, "fraction of the off-surface points drawn from "
+                                            "N(0, off_sigma^2 I) in the box, the rest uniform "
+                                            "[hotspot 0.5, siren 0]", ge=0, le=1)
+    off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis (the official "
+                                   "code's 0.354 of its own units)", gt=0)
+    importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density "
+                                  "(--no-importance: a plain mean, which counts the middle more)")
     # stochastic preconditioning
-    noise: str = knob("exp", "SP schedule of alpha: none, exp (decay), constant, sine",
-                      choices=("none", "exp", "constant", "sine"))
+    noise: str | None = knob(None, "SP schedule of alpha: none, exp (decay), constant, sine "
+                                   "[siren exp, hotspot none]", choices=("none", "exp", "constant", "sine"))
     alpha: float | None = knob(None, "SP noise standard deviation at the start, as a fraction of "
                                      "the bounding-box diagonal [exp 0.2, constant 0.02, sine 0.4]", ge=0)
     sp_frac: float | None = knob(None, "fraction of training with SP noise, after which alpha is "
@@ -162,9 +191,19 @@ class Settings:
             raise ValueError(f"--finest-res must be >= --base-res ({self.base_res}), got {self.finest_res}")
 
 
-LOSS_PRESETS = {  # the report's weights for (6); HotSpot's recommended ones for (10)
-    "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0),
-    "hotspot": dict(w_surface=500.0, w_normal=0.0, w_eikonal=3.0, w_offsurface=0.0, w_heat=3.0),
+# The report's weights for (6); for (10) the official HotSpot code's (configs/hotspot_nie.toml)
+# but the heat weight: that code adds up loss / pdf over its samples, with each sample's own
+# component's pdf (uniform or Gaussian), which makes two estimates of the integral of (9)
+# added together, 2 * 8 = 16 times our mean over the box [-1, 1]^3: its 20 is our 320. With
+# 20 on our mean, the cage's hollow and the knot's loop fill with false surface (README).
+# HotSpot runs without SP: with --noise exp the cage's hollow fills again (README).
+LOSS_PRESETS = {
+    "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0,
+                  heat_lambda=15.0, eikonal_ramp=1.0, eikonal_hold=1.0, heat_ramp=1.0, heat_hold=1.0,
+                  lambda_ramp=1.0, lambda_hold=1.0, off_gaussian=0.0, noise="exp"),
+    "hotspot": dict(w_surface=350.0, w_normal=0.0, w_eikonal=1.0, w_offsurface=0.0, w_heat=320.0,
+                    heat_lambda=3.0, eikonal_ramp=10.0, eikonal_hold=0.2, heat_ramp=0.1, heat_hold=0.8,
+                    lambda_ramp=10.0, lambda_hold=0.2, off_gaussian=0.5, noise="none"),
 }
 # SP schedules. exp: 20 % of the diagonal decayed over the first half, not the report's 2 %
 # over a third: at our 500 steps of 10k points, 2 % lets the hash grid fit the data locally
@@ -643,19 +682,23 @@ def offsurface_loss(f_off, gamma):
     return torch.exp(-gamma * f_off.abs()).mean()
 
 
-def heat_loss(f_off, grad_off, lam):
+def heat_loss(f_off, grad_off, lam, weight=None):
     """(9): HotSpot's heat energy. Its minimiser h = exp(-lambda |f|) solves the
     screened Poisson equation (11), which tends to the eikonal equation (15) as
-    lambda grows; unlike (4) alone it rules out fields that fold back to zero."""
-    return (0.5 * torch.exp(-2 * lam * f_off.abs()) * (grad_off.pow(2).sum(-1) + 1)).mean()
+    lambda grows; unlike (4) alone it rules out fields that fold back to zero.
+    weight: each sample's importance weight (offsurface_points)."""
+    heat = 0.5 * torch.exp(-2 * lam * f_off.abs()) * (grad_off.pow(2).sum(-1) + 1)
+    return (heat if weight is None else heat * weight).mean()
 
 
 LOSS_TERMS = ("surface", "normal", "eikonal", "offsurface", "heat")
 
 
-def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None):
+def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=None, importance=None):
     """The weighted terms of (6) or (10) that have a non-zero weight. The first
-    n_surface rows of f and grad are surface samples, the rest off-surface ones.
+    n_surface rows of f and grad are surface samples, the rest off-surface ones,
+    whose importance weights for the heat term are `importance`. weights: the
+    terms' weights and lambda at this step (loss_weights; default: at the start).
     For a chunk of a batch of `batch` surface and `batch` off-surface points, each
     term's mean is weighted by the chunk's share of the points it averages over, so
     that the chunks' terms add up to the batch's."""
@@ -668,10 +711,47 @@ def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None):
                    normal=lambda: normal_loss(grad[:n_surface], normals),
                    eikonal=lambda: eikonal_loss(grad),
                    offsurface=lambda: offsurface_loss(f_off, s.gamma),
-                   heat=lambda: heat_loss(f_off, grad_off, s.heat_lambda))
-    weights = {name: getattr(s, "w_" + name) for name in LOSS_TERMS}
+                   heat=lambda: heat_loss(f_off, grad_off, weights["lambda"], importance))
+    weights = weights or loss_weights(0.0, s)
     return {name: weights[name] * share[name] * compute[name]()
             for name in LOSS_TERMS if weights[name] > 0 and share[name] > 0}
+
+
+def ramp(t, start, factor, hold):
+    """HotSpot's schedule at the fraction t of training: `start` until t = hold, then
+    linearly to factor * start at t = 1."""
+    if t <= hold:
+        return start
+    return start * (1 + (factor - 1) * (t - hold) / (1 - hold))
+
+
+def loss_weights(t, s: Settings):
+    """Each term's weight, and the heat loss's lambda, at the fraction t of training:
+    the eikonal and heat weights and lambda follow their ramps; the others are fixed."""
+    weights = {name: getattr(s, "w_" + name) for name in LOSS_TERMS}
+    weights["eikonal"] = ramp(t, s.w_eikonal, s.eikonal_ramp, s.eikonal_hold)
+    weights["heat"] = ramp(t, s.w_heat, s.heat_ramp, s.heat_hold)
+    weights["lambda"] = ramp(t, s.heat_lambda, s.lambda_ramp, s.lambda_hold)
+    return weights
+
+
+def offsurface_points(n, dim, s: Settings, device):
+    """n off-surface points in the box [-1, 1]^dim: a fraction s.off_gaussian from
+    N(0, off_sigma^2 I) cut to the box (drawn again where they fall out), the rest
+    uniform; and their importance weights, the uniform density over the mixture's
+    density, so that a weighted mean estimates the mean over the box."""
+    n_gauss = round(n * s.off_gaussian)
+    x = torch.cat([torch.rand(n - n_gauss, dim, device=device) * 2 - 1,
+                   torch.randn(n_gauss, dim, device=device) * s.off_sigma])
+    while (out := x.abs().amax(1) > 1).any():  # only the Gaussian's can fall out
+        x[out] = torch.randn(int(out.sum()), dim, device=device) * s.off_sigma
+    if not s.importance or n_gauss == 0:
+        return x, None
+    uniform = 2.0 ** -dim
+    inside = math.erf(1 / (s.off_sigma * math.sqrt(2))) ** dim  # the Gaussian's mass in the box
+    gauss = torch.exp(-x.pow(2).sum(1) / (2 * s.off_sigma ** 2)) / (
+        (2 * math.pi) ** (dim / 2) * s.off_sigma ** dim * inside)
+    return x, uniform / ((1 - s.off_gaussian) * uniform + s.off_gaussian * gauss)
 
 
 # ----------------------------------------------------------------------------
@@ -745,7 +825,7 @@ def train(cloud: PointCloud, s: Settings, progress=True):
     bar = tqdm(range(s.iters), disable=None if progress else True, desc="training", unit="step")
     for step in bar:
         alpha = sp_alpha(step, s)
-        terms = training_step(field, opt, points, normals, s, alpha)
+        terms = training_step(field, opt, points, normals, s, alpha, loss_weights(step / s.iters, s))
         log.append(dict(step=step, seconds=time.perf_counter() - start, alpha=alpha,
                         total=sum(terms.values()), **terms))
         if step % 10 == 0 or step == s.iters - 1:
@@ -854,14 +934,15 @@ def make_optimizer(field, s: Settings):
                             fused=device.type in ("cpu", "cuda"))
 
 
-def training_step(field, opt, points, normals, s: Settings, alpha):
-    """One step of Adam on the loss (6) or (10), on a fresh batch: s.batch surface
-    points drawn from the cloud and as many off-surface points uniform in the box.
+def training_step(field, opt, points, normals, s: Settings, alpha, weights=None):
+    """One step of Adam on the loss (6) or (10) with the terms' `weights` (default:
+    at the start), on a fresh batch: s.batch surface points drawn from the cloud and
+    as many off-surface points (offsurface_points).
     The batch is evaluated in chunks of s.chunk points, each chunk's loss
     back-propagated at once, so that memory is set by the chunk; their gradients add
     up to the batch's. Returns the weighted loss terms as numbers."""
     pick = torch.randint(len(points), (s.batch,), device=points.device)
-    off = torch.rand(s.batch, points.shape[1], device=points.device) * 2 - 1
+    off, importance = offsurface_points(s.batch, points.shape[1], s, points.device)
     x = torch.cat([points[pick], off])
     normals = None if normals is None else normals[pick]
     noisy = noisy_query(x, alpha) if alpha > 0 else None  # drawn per point, for the whole batch
@@ -873,8 +954,9 @@ def training_step(field, opt, points, normals, s: Settings, alpha):
         f, grad = field(x[rows], None if noisy is None else (noisy[0][rows], noisy[1][rows]),
                         gradient=True)
         n_surface = min(max(s.batch - start, 0), len(f))  # surface points come first
+        off_rows = slice(start + n_surface - s.batch, end - s.batch)
         terms = loss_terms(s, f, grad, None if normals is None else normals[start:start + n_surface],
-                           n_surface, s.batch)
+                           n_surface, s.batch, weights, None if importance is None else importance[off_rows])
         if terms:  # a chunk of off-surface points only has no terms of the surface's
             sum(terms.values()).backward()
         for name, term in terms.items():
@@ -1399,7 +1481,8 @@ def make_parser():
             p.add_argument(opt, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
                            help=m["help"].replace("%", "%%"))
             continue
-        kind = float if f.default is None else f.type  # the loss weights: float | None
+        # the knobs a preset fills in (default None) are floats, or strings with choices
+        kind = str if m["choices"] else float if f.default is None else f.type
         if f.default is None:
             default = ""  # their help names the default of each --loss
         elif kind is float:

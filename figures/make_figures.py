@@ -59,22 +59,20 @@ EXPERIMENTS = {  # name: {panel label: command}
         "ReLU + SP, seed 1": f"{C} --activation relu --seed 1 {O}creature-relu-exp-seed1",
     },
     "genus": {
-        "baseline": f"{G} --noise none {O}cage-none",
-        "SP": f"{G} {O}cage-exp",
-        "SP, 2000 steps": f"{G} --iters 2000 {O}cage-exp-2000",
-        "HotSpot": f"{G} --loss hotspot --noise none {O}cage-hotspot",
-        "HotSpot, 2000 steps": f"{G} --loss hotspot --noise none --iters 2000 {O}cage-hotspot-2000",
-        "SP, sphere r 0.2": f"{G} --init-radius 0.2 {O}cage-exp-r02",
-        "HotSpot, sphere r 0.2": f"{G} --loss hotspot --noise none --init-radius 0.2 {O}cage-hotspot-r02",
+        "SIREN": f"{G} --noise none {O}cage-none",
+        "SIREN + SP": f"{G} {O}cage-exp",
+        "HotSpot": f"{G} --loss hotspot {O}cage-hotspot",
+        "HotSpot, heat 20": f"{G} --loss hotspot --w-heat 20 {O}cage-hotspot-heat20",
+        "HotSpot + SP (exp)": f"{G} --loss hotspot --noise exp {O}cage-hotspot-exp",
+        "HotSpot + SP (sine)": f"{G} --loss hotspot --noise sine {O}cage-hotspot-sine",
     },
     "no-eikonal": {
-        "HotSpot": f"{G} --loss hotspot --noise none {O}cage-hotspot",
-        "no eikonal": f"{G} --loss hotspot --noise none --w-eikonal 0 {O}cage-noeik",
-        "heat x10": f"{G} --loss hotspot --noise none --w-eikonal 0 --w-heat 30 {O}cage-heat30",
-        "heat x100": f"{G} --loss hotspot --noise none --w-eikonal 0 --w-heat 300 {O}cage-heat300",
-        "normal for eikonal": f"{G} --loss hotspot --noise none --w-eikonal 0 --w-normal 3 "
-                              f"{O}cage-normal-not-eik",
-        "normal x100 for eikonal": f"{G} --loss hotspot --noise none --w-eikonal 0 --w-normal 100 "
+        "HotSpot": f"{G} --loss hotspot {O}cage-hotspot",
+        "no eikonal": f"{G} --loss hotspot --w-eikonal 0 {O}cage-noeik",
+        "heat x10": f"{G} --loss hotspot --w-eikonal 0 --w-heat 3200 {O}cage-heat3200",
+        "heat x100": f"{G} --loss hotspot --w-eikonal 0 --w-heat 32000 {O}cage-heat32000",
+        "normal for eikonal": f"{G} --loss hotspot --w-eikonal 0 --w-normal 1 {O}cage-normal-not-eik",
+        "normal x100 for eikonal": f"{G} --loss hotspot --w-eikonal 0 --w-normal 100 "
                                    f"{O}cage-normal100-not-eik",
     },
     "schedules": {

@@ -3,9 +3,11 @@
     python tests/quality.py                           # shipped shapes and ../shared/data
     python tests/quality.py --data ~/meshes           # the report's meshes from a folder
     python tests/quality.py --only torus armadillo    # some of the inputs
+    python tests/quality.py --settings "--loss hotspot" # some of the rows
 
-Fits each input with the default settings and with `--noise none` (seed 0, as
-`python sp_sdf.py INPUT` would), and prints one Markdown table: Chamfer, Hausdorff and
+Fits each input with the default settings, with `--noise none`, with `--loss hotspot`
+(whose default is no SP) and with `--loss hotspot --noise exp` (seed 0, as `python sp_sdf.py
+INPUT ...` would; HotSpot does not use the normals), and prints one Markdown table: Chamfer, Hausdorff and
 IoU against the ground truth, the number of pieces (and the ground truth's), and the
 training time. The shipped shapes come with their ground truth (shapes/NAME_gt.ply);
 a mesh input is its own. The report's meshes are not shipped: inputs missing from the
@@ -23,7 +25,8 @@ import sp_sdf  # noqa: E402
 SHIPPED = ["torus", "creature", "cage", "knot", "comb"]
 REPORT = {"armadillo": "armadillo.obj", "cow": "cow.obj", "robot dog": "robotdog.obj",
           "bunny": "stanford-bunny.obj"}
-VARIANTS = {"default": {}, "--noise none": dict(noise="none")}
+VARIANTS = {"default": {}, "--noise none": dict(noise="none"), "--loss hotspot": dict(loss="hotspot"),
+            "--loss hotspot --noise exp": dict(loss="hotspot", noise="exp")}
 
 
 def inputs(data):
@@ -55,6 +58,8 @@ def parse_args(argv):
     p.add_argument("--data", default=str(ROOT.parent / "shared" / "data"),
                    help="folder with the report's meshes (default: ../shared/data)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="only these inputs")
+    p.add_argument("--settings", nargs="+", choices=list(VARIANTS), metavar="LABEL",
+                   help="only these rows of settings: " + ", ".join(f"'{v}'" for v in VARIANTS))
     return p.parse_args(argv)
 
 
@@ -66,6 +71,8 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for name, path, gt in todo:
             for label, changes in VARIANTS.items():
+                if args.settings and label not in args.settings:
+                    continue
                 print(f"--- {name}, {label}", flush=True)
                 m, truth = fit(path, gt, changes, Path(tmp) / f"{name}-{len(rows)}")
                 rows.append(f"| {name} | {label} | {m['chamfer']:.4g} | {m['hausdorff']:.4g} | "

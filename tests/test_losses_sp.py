@@ -65,9 +65,80 @@ def test_loss_terms_use_the_weights_and_the_split(samples):
     expected_off = 1e2 * torch.exp(-100 * (off.norm(dim=1) - R + 0.1).abs()).mean()
     assert terms["offsurface"] == pytest.approx(expected_off.item(), rel=1e-5)
     h = sp_sdf.Settings(loss="hotspot")
-    assert (h.w_surface, h.w_normal, h.w_eikonal, h.w_offsurface, h.w_heat) == (500, 0, 3, 0, 3)
+    assert (h.w_surface, h.w_normal, h.w_eikonal, h.w_offsurface, h.w_heat) == (350, 0, 1, 0, 320)
     assert set(sp_sdf.loss_terms(h, f, g, None, len(on))) == {"surface", "eikonal", "heat"}
     assert sp_sdf.Settings(loss="hotspot", w_heat=30).w_heat == 30  # an explicit weight wins
+
+
+def official_schedule(t, values):
+    """HotSpot's piecewise-linear schedule as its config writes it, [v0, t1, v1, ..., v_end]:
+    the value v_i at the fraction t_i of training (v0 at 0, v_end at 1), linear between."""
+    knots = [(0.0, values[0])] + list(zip(values[1:-1:2], values[2:-1:2])) + [(1.0, values[-1])]
+    for (t0, v0), (t1, v1) in zip(knots, knots[1:]):
+        if t0 <= t <= t1:
+            return v0 if t1 == t0 else v0 + (v1 - v0) * (t - t0) / (t1 - t0)
+
+
+def test_hotspot_schedules_follow_the_official_config():
+    s = sp_sdf.Settings(loss="hotspot", w_eikonal=1, w_heat=20, heat_lambda=3)
+    official = dict(eikonal=[1, 0.2, 1, 10], heat=[20, 0.8, 20, 2], **{"lambda": [3, 0.2, 3, 30]})
+    for t in (0.0, 0.1, 0.2, 0.35, 0.5, 0.8, 0.9, 0.99, 1.0):
+        w = sp_sdf.loss_weights(t, s)
+        for name, values in official.items():
+            assert w[name] == pytest.approx(official_schedule(t, values), rel=1e-12), (name, t)
+        assert (w["surface"], w["normal"], w["offsurface"]) == (350, 0, 0)
+    assert sp_sdf.loss_weights(0.9, s)["heat"] == pytest.approx(11.0)  # by hand: 20 - 18 / 2
+    siren = sp_sdf.Settings()  # no schedule: the weights of (6) throughout
+    assert all(sp_sdf.loss_weights(t, siren)["eikonal"] == 5.0 for t in (0, 0.5, 0.99))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_importance_weights_give_the_box_mean(dim):
+    """Half the points from a narrow Gaussian: the weighted mean of a function is its
+    mean over the box (known in closed form), the plain mean is not."""
+    torch.manual_seed(0)
+    s = sp_sdf.Settings(loss="hotspot", off_gaussian=0.5, off_sigma=0.3)
+    x, w = sp_sdf.offsurface_points(400_000, dim, s, "cpu")
+    assert x.abs().max() <= 1
+    assert (x.abs().amax(1) < 0.3).double().mean() > 2 * 0.3 ** dim  # crowded in the middle
+    assert (w.mean()) == pytest.approx(1.0, rel=0.01)
+    for g, box_mean in ((lambda x: x[:, 0] ** 2, 1 / 3),
+                        (lambda x: x.pow(2).sum(1) ** 2, dim / 5 + dim * (dim - 1) / 9)):
+        assert (g(x) * w).mean() == pytest.approx(box_mean, rel=0.01)
+        assert abs(g(x).mean() - box_mean) > 0.1 * box_mean
+    assert sp_sdf.offsurface_points(10, dim, sp_sdf.Settings(), "cpu")[1] is None  # uniform: no weights
+
+
+def test_heat_loss_on_a_sphere_sdf_matches_the_integral():
+    """(9) on f = |x| - R, |grad f| = 1: the box mean of exp(-2 lambda |r - R|), a radial
+    integral (numerical quadrature), from importance-weighted HotSpot samples."""
+    from scipy.integrate import quad
+    lam = 6.0
+    want = quad(lambda r: 4 * math.pi * r * r * math.exp(-2 * lam * abs(r - R)), 0, 1, points=[R])[0] / 8
+    torch.manual_seed(1)
+    x, w = sp_sdf.offsurface_points(400_000, 3, sp_sdf.Settings(loss="hotspot"), "cpu")
+    f, g = sphere(x.double())
+    assert sp_sdf.heat_loss(f, g, lam, w) == pytest.approx(want, rel=0.01)
+    assert sp_sdf.heat_loss(f, 2 * g, lam, w) == pytest.approx(2.5 * want, rel=0.01)  # (|2|^2 + 1) / 2
+
+
+def test_heat_weight_matches_the_official_estimator():
+    """The official code sums loss / pdf over its samples and divides by their number,
+    where a sample's pdf is its own component's density (uniform in [-1.1, 1.1]^3, or
+    N(0, 0.354^2 I)) times the component's share: two estimates of the integral, added.
+    Its weight 20 on that is our weight 320 on the box mean, on a sphere SDF's heat."""
+    torch.manual_seed(2)
+    lam, sigma, n = 6.0, 0.354, 200_000
+    uniform = (torch.rand(n, 3) * 2 - 1) * 1.1
+    gauss = torch.randn(n, 3) * sigma
+    pdf = torch.cat([torch.full((n,), 0.5 / 2.2 ** 3),
+                     0.5 * torch.exp(-gauss.pow(2).sum(1) / (2 * sigma ** 2)) / ((2 * math.pi) ** 1.5 * sigma ** 3)])
+    f, g = sphere(torch.cat([uniform, gauss]).double())
+    official = (0.5 * torch.exp(-2 * lam * f.abs()) * (g.pow(2).sum(1) + 1) / pdf).sum() / (2 * n)
+    x, w = sp_sdf.offsurface_points(2 * n, 3, sp_sdf.Settings(loss="hotspot"), "cpu")
+    ours = sp_sdf.heat_loss(*sphere(x.double()), lam, w)
+    h = sp_sdf.Settings(loss="hotspot")
+    assert h.w_heat * ours == pytest.approx(20 * official.item(), rel=0.02)
 
 
 def settings(noise, **kw):
@@ -196,7 +267,9 @@ def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
     # the same random numbers, drawn in the step's order: batch, off-surface points, noise
     torch.manual_seed(1)
     pick = torch.randint(len(cloud), (s.batch,))
-    x = torch.cat([cloud[pick], torch.rand(s.batch, 3) * 2 - 1])
+    off_points, importance = sp_sdf.offsurface_points(s.batch, 3, s, "cpu")  # (tested above)
+    assert (importance is None) == (loss == "siren")
+    x = torch.cat([cloud[pick], off_points])
     noise = alpha * sp_sdf.DIAGONAL * torch.randn_like(x)
     q, dq = sp_sdf.reflect_into_box(x + noise)
     f, grad = field(x, (q, dq) if alpha > 0 else None, gradient=True)
@@ -206,7 +279,7 @@ def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
                 eikonal=s.w_eikonal * (grad.norm(dim=1) - 1).abs().mean(),
                 offsurface=s.w_offsurface * torch.exp(-s.gamma * f[off].abs()).mean(),
                 heat=s.w_heat * (0.5 * torch.exp(-2 * s.heat_lambda * f[off].abs())
-                                 * (grad[off].pow(2).sum(1) + 1)).mean())
+                                 * (grad[off].pow(2).sum(1) + 1) * importance).mean() if s.w_heat else 0)
     want = {k: v for k, v in want.items() if getattr(s, "w_" + k) > 0}
     assert set(terms) == set(want)
     for name in want:
