@@ -91,10 +91,10 @@ class Settings:
     w_surface: float | None = knob(None, "weight of the surface loss (2) [siren 3e3, hotspot 350]", ge=0)
     w_normal: float | None = knob(None, "weight of the normal loss (3) [siren 1e2, hotspot 0]", ge=0)
     w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at the start [siren 5, "
-                                         "hotspot 1]", ge=0)
+                                         "hotspot 3; the official code: 1]", ge=0)
     w_offsurface: float | None = knob(None, "weight of the off-surface loss (5) [siren 1e2, hotspot 0]", ge=0)
     w_heat: float | None = knob(None, "weight of the heat loss (9) at the start [siren 0, hotspot "
-                                      "320: the official code's 20 on its sum, see LOSS_PRESETS]", ge=0)
+                                      "40: the official code's 20 on its sum, see LOSS_PRESETS]", ge=0)
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9), exp(-2 lambda |f|), at the "
                                            "start [hotspot 3, siren 15]", gt=0)
@@ -116,7 +116,7 @@ class Settings:
                                            "[hotspot 0.2, siren 1]", ge=0, le=1)
     # HotSpot's off-surface samples (the official code's too): half of them from a Gaussian
     # at the origin, where the shape is, each weighted by uniform density / sampling
-    # density so that the heat term still estimates its mean over the box.
+    # density so that the heat term still estimates its integral over the box.
     off_gaussian: float | None = knob(None, "fraction of the off-surface points drawn from "
                                             "N(0, off_sigma^2 I) in the box, the rest uniform "
                                             "[hotspot 0.5, siren 0]", ge=0, le=1)
@@ -192,16 +192,18 @@ class Settings:
 
 
 # The report's weights for (6); for (10) the official HotSpot code's (configs/hotspot_nie.toml)
-# but the heat weight: that code adds up loss / pdf over its samples, with each sample's own
-# component's pdf (uniform or Gaussian), which makes two estimates of the integral of (9)
-# added together, 2 * 8 = 16 times our mean over the box [-1, 1]^3: its 20 is our 320. With
-# 20 on our mean, the cage's hollow and the knot's loop fill with false surface (README).
-# HotSpot runs without SP: with --noise exp the cage's hollow fills again (README).
+# but two. The heat weight: that code adds up loss / pdf over its samples, with each sample's
+# own component's pdf (uniform or Gaussian), which makes two estimates of the integral (9)
+# added together: its 20 is our 40 (at 20 the cage's hollow fills). The eikonal weight
+# starts at 3, not 1: in our 500 steps the
+# inside spreads from the small initial sphere along the eikonal term, and with 1 it does
+# not reach the bracket's far corners, which break into fragments. No SP: with it the
+# cage's hollow fills (tutorial, section 8.3).
 LOSS_PRESETS = {
     "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0,
                   heat_lambda=15.0, eikonal_ramp=1.0, eikonal_hold=1.0, heat_ramp=1.0, heat_hold=1.0,
                   lambda_ramp=1.0, lambda_hold=1.0, off_gaussian=0.0, noise="exp"),
-    "hotspot": dict(w_surface=350.0, w_normal=0.0, w_eikonal=1.0, w_offsurface=0.0, w_heat=320.0,
+    "hotspot": dict(w_surface=350.0, w_normal=0.0, w_eikonal=3.0, w_offsurface=0.0, w_heat=40.0,
                     heat_lambda=3.0, eikonal_ramp=10.0, eikonal_hold=0.2, heat_ramp=0.1, heat_hold=0.8,
                     lambda_ramp=10.0, lambda_hold=0.2, off_gaussian=0.5, noise="none"),
 }
@@ -683,12 +685,13 @@ def offsurface_loss(f_off, gamma):
 
 
 def heat_loss(f_off, grad_off, lam, weight=None):
-    """(9): HotSpot's heat energy. Its minimiser h = exp(-lambda |f|) solves the
-    screened Poisson equation (11), which tends to the eikonal equation (15) as
-    lambda grows; unlike (4) alone it rules out fields that fold back to zero.
-    weight: each sample's importance weight (offsurface_points)."""
+    """(9): HotSpot's heat energy, an integral over the box [-1, 1]^dim: the mean over
+    the samples (weighted by their importance weights, offsurface_points) times the
+    box's volume. Its minimiser h = exp(-lambda |f|) solves the screened Poisson
+    equation (11), which tends to the eikonal equation (15) as lambda grows; unlike (4)
+    alone it rules out fields that fold back to zero."""
     heat = 0.5 * torch.exp(-2 * lam * f_off.abs()) * (grad_off.pow(2).sum(-1) + 1)
-    return (heat if weight is None else heat * weight).mean()
+    return (heat if weight is None else heat * weight).mean() * 2 ** grad_off.shape[-1]
 
 
 LOSS_TERMS = ("surface", "normal", "eikonal", "offsurface", "heat")

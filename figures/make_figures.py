@@ -62,15 +62,14 @@ EXPERIMENTS = {  # name: {panel label: command}
         "SIREN": f"{G} --noise none {O}cage-none",
         "SIREN + SP": f"{G} {O}cage-exp",
         "HotSpot": f"{G} --loss hotspot {O}cage-hotspot",
-        "HotSpot, heat 20": f"{G} --loss hotspot --w-heat 20 {O}cage-hotspot-heat20",
+        "HotSpot, heat / 16": f"{G} --loss hotspot --w-heat 2.5 {O}cage-hotspot-heat2.5",
         "HotSpot + SP (exp)": f"{G} --loss hotspot --noise exp {O}cage-hotspot-exp",
         "HotSpot + SP (sine)": f"{G} --loss hotspot --noise sine {O}cage-hotspot-sine",
     },
     "no-eikonal": {
         "HotSpot": f"{G} --loss hotspot {O}cage-hotspot",
         "no eikonal": f"{G} --loss hotspot --w-eikonal 0 {O}cage-noeik",
-        "heat x10": f"{G} --loss hotspot --w-eikonal 0 --w-heat 3200 {O}cage-heat3200",
-        "heat x100": f"{G} --loss hotspot --w-eikonal 0 --w-heat 32000 {O}cage-heat32000",
+        "heat x10": f"{G} --loss hotspot --w-eikonal 0 --w-heat 400 {O}cage-heat400",
         "normal for eikonal": f"{G} --loss hotspot --w-eikonal 0 --w-normal 1 {O}cage-normal-not-eik",
         "normal x100 for eikonal": f"{G} --loss hotspot --w-eikonal 0 --w-normal 100 "
                                    f"{O}cage-normal100-not-eik",

@@ -7,11 +7,12 @@
 
 Fits each input with the default settings, with `--noise none`, with `--loss hotspot`
 (whose default is no SP) and with `--loss hotspot --noise exp` (seed 0, as `python sp_sdf.py
-INPUT ...` would; HotSpot does not use the normals), and prints one Markdown table: Chamfer, Hausdorff and
-IoU against the ground truth, the number of pieces (and the ground truth's), and the
-training time. The shipped shapes come with their ground truth (shapes/NAME_gt.ply);
-a mesh input is its own. The report's meshes are not shipped: inputs missing from the
-data folder are skipped with a message (README.md says where to download them).
+INPUT ...` would; HotSpot does not use the normals), and prints one Markdown table:
+Chamfer, Hausdorff and IoU against the ground truth, the number of pieces (and the ground
+truth's), and the training time; then a short one of Chamfer (pieces), a row per input.
+The shipped shapes come with their ground truth (shapes/NAME_gt.ply); a mesh input is its
+own. The report's meshes are not shipped: inputs missing from the data folder are skipped
+with a message (README.md says where to download them).
 """
 import argparse
 import sys
@@ -22,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import sp_sdf  # noqa: E402
 
-SHIPPED = ["torus", "creature", "cage", "knot", "comb"]
+SHIPPED = ["torus", "creature", "cage", "knot", "comb", "bracket"]
 REPORT = {"armadillo": "armadillo.obj", "cow": "cow.obj", "robot dog": "robotdog.obj",
           "bunny": "stanford-bunny.obj"}
 VARIANTS = {"default": {}, "--noise none": dict(noise="none"), "--loss hotspot": dict(loss="hotspot"),
@@ -66,18 +67,23 @@ def parse_args(argv):
 def main():
     args = parse_args(sys.argv[1:])
     todo = [i for i in inputs(args.data) if not args.only or i[0] in args.only]
+    labels = [label for label in VARIANTS if not args.settings or label in args.settings]
     rows = ["| input | settings | Chamfer | Hausdorff | IoU | pieces (truth) | train s |",
             "|---|---|---:|---:|---:|---:|---:|"]
+    short = ["| input (pieces) | " + " | ".join(labels) + " |", "|---|" + "---:|" * len(labels)]
     with tempfile.TemporaryDirectory() as tmp:
         for name, path, gt in todo:
-            for label, changes in VARIANTS.items():
-                if args.settings and label not in args.settings:
-                    continue
+            cells = []
+            for label in labels:
                 print(f"--- {name}, {label}", flush=True)
-                m, truth = fit(path, gt, changes, Path(tmp) / f"{name}-{len(rows)}")
+                m, truth = fit(path, gt, VARIANTS[label], Path(tmp) / f"{name}-{len(rows)}")
                 rows.append(f"| {name} | {label} | {m['chamfer']:.4g} | {m['hausdorff']:.4g} | "
                             f"{m['iou']:.4f} | {m['components']} ({truth}) | {m['train_seconds']:.0f} |")
+                cells.append(f"{m['chamfer']:.2g} ({m['components']})")
+            short.append(f"| {name} ({truth}) | " + " | ".join(cells) + " |")
     print("\n".join(rows))
+    print("\nChamfer (pieces):\n")
+    print("\n".join(short))
 
 
 if __name__ == "__main__":

@@ -160,7 +160,7 @@ def test_compare_variants_share_everything_but_the_compared_knob():
     assert [v.noise for v in variants.values()] == ["none", "exp", "sine"]
     assert all(v.alpha == 0.03 and v.loss == "siren" for v in variants.values())
     losses = sp_sdf.parse_args(["x.xyz", "--compare-loss", "siren,hotspot"])[0]
-    assert losses["hotspot"].w_heat == 320 and losses["siren"].w_heat == 0  # weights follow the loss
+    assert losses["hotspot"].w_heat == 40 and losses["siren"].w_heat == 0  # weights follow the loss
     assert (losses["hotspot"].noise, losses["siren"].noise) == ("none", "exp")  # and so does SP
 
 

@@ -36,7 +36,7 @@ def test_losses_vanish_on_the_exact_sdf(samples):
     shell = 4 * math.pi * R ** 2 * 2 / 100 / 8
     assert sp_sdf.offsurface_loss(f_off, 100.0) == pytest.approx(shell, rel=0.3)
     # heat: 0.5 exp(-2 lambda |d|) (1 + 1) = exp(-2 lambda |d|), shell of width 1 / lambda
-    assert sp_sdf.heat_loss(f_off, g_off, 15.0) == pytest.approx(4 * math.pi * R ** 2 * 2 / 30 / 8, rel=0.3)
+    assert sp_sdf.heat_loss(f_off, g_off, 15.0) == pytest.approx(4 * math.pi * R ** 2 * 2 / 30, rel=0.3)
 
 
 def test_losses_grow_on_perturbed_fields(samples):
@@ -65,7 +65,7 @@ def test_loss_terms_use_the_weights_and_the_split(samples):
     expected_off = 1e2 * torch.exp(-100 * (off.norm(dim=1) - R + 0.1).abs()).mean()
     assert terms["offsurface"] == pytest.approx(expected_off.item(), rel=1e-5)
     h = sp_sdf.Settings(loss="hotspot")
-    assert (h.w_surface, h.w_normal, h.w_eikonal, h.w_offsurface, h.w_heat) == (350, 0, 1, 0, 320)
+    assert (h.w_surface, h.w_normal, h.w_eikonal, h.w_offsurface, h.w_heat) == (350, 0, 3, 0, 40)
     assert set(sp_sdf.loss_terms(h, f, g, None, len(on))) == {"surface", "eikonal", "heat"}
     assert sp_sdf.Settings(loss="hotspot", w_heat=30).w_heat == 30  # an explicit weight wins
 
@@ -110,11 +110,11 @@ def test_importance_weights_give_the_box_mean(dim):
 
 
 def test_heat_loss_on_a_sphere_sdf_matches_the_integral():
-    """(9) on f = |x| - R, |grad f| = 1: the box mean of exp(-2 lambda |r - R|), a radial
-    integral (numerical quadrature), from importance-weighted HotSpot samples."""
+    """(9) on f = |x| - R, |grad f| = 1: the integral of exp(-2 lambda |r - R|) over the
+    box, a radial one (numerical quadrature), from importance-weighted HotSpot samples."""
     from scipy.integrate import quad
     lam = 6.0
-    want = quad(lambda r: 4 * math.pi * r * r * math.exp(-2 * lam * abs(r - R)), 0, 1, points=[R])[0] / 8
+    want = quad(lambda r: 4 * math.pi * r * r * math.exp(-2 * lam * abs(r - R)), 0, 1, points=[R])[0]
     torch.manual_seed(1)
     x, w = sp_sdf.offsurface_points(400_000, 3, sp_sdf.Settings(loss="hotspot"), "cpu")
     f, g = sphere(x.double())
@@ -126,7 +126,7 @@ def test_heat_weight_matches_the_official_estimator():
     """The official code sums loss / pdf over its samples and divides by their number,
     where a sample's pdf is its own component's density (uniform in [-1.1, 1.1]^3, or
     N(0, 0.354^2 I)) times the component's share: two estimates of the integral, added.
-    Its weight 20 on that is our weight 320 on the box mean, on a sphere SDF's heat."""
+    Its weight 20 on that is our weight 40 on one estimate, on a sphere SDF's heat."""
     torch.manual_seed(2)
     lam, sigma, n = 6.0, 0.354, 200_000
     uniform = (torch.rand(n, 3) * 2 - 1) * 1.1
@@ -278,8 +278,8 @@ def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
                 normal=s.w_normal * (1 - torch.nn.functional.cosine_similarity(grad[on], normals[pick])).mean(),
                 eikonal=s.w_eikonal * (grad.norm(dim=1) - 1).abs().mean(),
                 offsurface=s.w_offsurface * torch.exp(-s.gamma * f[off].abs()).mean(),
-                heat=s.w_heat * (0.5 * torch.exp(-2 * s.heat_lambda * f[off].abs())
-                                 * (grad[off].pow(2).sum(1) + 1) * importance).mean() if s.w_heat else 0)
+                heat=s.w_heat * 8 * (0.5 * torch.exp(-2 * s.heat_lambda * f[off].abs())  # box volume 8
+                                     * (grad[off].pow(2).sum(1) + 1) * importance).mean() if s.w_heat else 0)
     want = {k: v for k, v in want.items() if getattr(s, "w_" + k) > 0}
     assert set(terms) == set(want)
     for name in want:
