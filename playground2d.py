@@ -285,7 +285,8 @@ def fit_line(s, seeds):
             layer.reset_parameters()  # PyTorch's random initialisation
         opt = sp_sdf.make_optimizer(field, s)
         for step in range(s.iters):
-            sp_sdf.training_step(field, opt, points, normals, s, sp_sdf.sp_alpha(step, s))
+            sp_sdf.training_step(field, opt, points, normals, s, sp_sdf.sp_alpha(step, s),
+                                 sp_sdf.loss_weights(step / s.iters, s))
         with torch.no_grad():
             curves.append(2 * field(torch.from_numpy(LINE_X / 2).float()[:, None]).numpy())
     return curves

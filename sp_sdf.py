@@ -121,7 +121,7 @@ class Settings:
                                             "N(0, off_sigma^2 I) in the box, the rest uniform "
                                             "[hotspot 0.5, siren 0]", ge=0, le=1)
     off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis (the official "
-                                   "code's 0.354 of its own units)", gt=0)
+                                   "code's 0.354 of its own units)", gt=0, le=2)
     importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density "
                                   "(--no-importance: a plain mean, which counts the middle more)")
     # stochastic preconditioning
@@ -750,11 +750,11 @@ def offsurface_points(n, dim, s: Settings, device):
         x[out] = torch.randn(int(out.sum()), dim, device=device) * s.off_sigma
     if not s.importance or n_gauss == 0:
         return x, None
-    uniform = 2.0 ** -dim
+    uniform, share = 2.0 ** -dim, n_gauss / n
     inside = math.erf(1 / (s.off_sigma * math.sqrt(2))) ** dim  # the Gaussian's mass in the box
     gauss = torch.exp(-x.pow(2).sum(1) / (2 * s.off_sigma ** 2)) / (
         (2 * math.pi) ** (dim / 2) * s.off_sigma ** dim * inside)
-    return x, uniform / ((1 - s.off_gaussian) * uniform + s.off_gaussian * gauss)
+    return x, uniform / ((1 - share) * uniform + share * gauss)
 
 
 # ----------------------------------------------------------------------------
@@ -1517,10 +1517,12 @@ def parse_args(argv):
         for loss in losses or [None]:
             name = "+".join(v for v in (noise, loss) if v) or "run"
             change = {k: v for k, v in (("noise", noise), ("loss", loss)) if v}
-            # the preset's alpha and SP phase belong to its own schedule, not to a compared one
-            schedule = noise or args.get("noise", paper.get("noise"))
+            # the preset's SP belongs to its own schedule, not to a compared one, and not to
+            # HotSpot, which runs without SP unless told
+            hotspot = (loss or args.get("loss")) == "hotspot"
+            schedule = noise or args.get("noise", None if hotspot else paper.get("noise"))
             own = {k: v for k, v in paper.items()
-                   if not (schedule != paper.get("noise") and k in ("alpha", "sp_frac"))}
+                   if not (schedule != paper.get("noise") and k in ("noise", "alpha", "sp_frac"))}
             try:
                 variants[name] = Settings(**{**own, **args, **change})
             except ValueError as e:

@@ -276,3 +276,10 @@ def test_the_paper_presets_noise_belongs_to_its_own_schedule():
     assert (sine.alpha, sine.sp_frac, sine.hidden) == (0.4, 0.5, 256)
     (mine,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--alpha", "0.05"])[0].values()
     assert (mine.noise, mine.alpha, mine.sp_frac) == ("constant", 0.05, 0.25)
+    # HotSpot runs without SP, with the paper preset too, unless a schedule is named
+    losses = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--compare-loss", "siren,hotspot"])[0]
+    assert [(s.noise, s.alpha, s.hidden) for s in losses.values()] == [("constant", 0.021, 256),
+                                                                       ("none", 0.0, 256)]
+    (hot,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--loss", "hotspot", "--noise",
+                                "constant"])[0].values()
+    assert (hot.noise, hot.alpha, hot.sp_frac) == ("constant", 0.021, 0.25)

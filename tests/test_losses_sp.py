@@ -92,6 +92,20 @@ def test_hotspot_schedules_follow_the_official_config():
     assert all(sp_sdf.loss_weights(t, siren)["eikonal"] == 5.0 for t in (0, 0.5, 0.99))
 
 
+def test_training_follows_the_schedules(monkeypatch):
+    """train() hands each step the weights of its own fraction of training."""
+    seen = []
+    def step(field, opt, points, normals, s, alpha, weights):
+        seen.append(weights)
+        return {"heat": 0.0}
+    monkeypatch.setattr(sp_sdf, "training_step", step)
+    s = sp_sdf.Settings(loss="hotspot", iters=10, levels=2, log2_table=8, hidden=8, device="cpu")
+    cloud = sp_sdf.PointCloud(points=torch.rand(50, 3).numpy() - 0.5, normals=None, center=0, scale=1)
+    sp_sdf.train(cloud, s, progress=False)
+    assert [w["lambda"] for w in seen] == pytest.approx([official_schedule(k / 10, [3, 0.2, 3, 30]) for k in range(10)])
+    assert seen[9]["heat"] == pytest.approx(official_schedule(0.9, [40, 0.8, 40, 4]))
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_importance_weights_give_the_box_mean(dim):
     """Half the points from a narrow Gaussian: the weighted mean of a function is its
@@ -107,6 +121,11 @@ def test_importance_weights_give_the_box_mean(dim):
         assert (g(x) * w).mean() == pytest.approx(box_mean, rel=0.01)
         assert abs(g(x).mean() - box_mean) > 0.1 * box_mean
     assert sp_sdf.offsurface_points(10, dim, sp_sdf.Settings(), "cpu")[1] is None  # uniform: no weights
+    # an odd batch: the weights follow the share actually drawn (round(2.5) = 2 of 5), not off_gaussian
+    x, w = sp_sdf.offsurface_points(5, dim, s, "cpu")
+    uniform, gauss = 2.0 ** -dim, torch.exp(-x.pow(2).sum(1) / (2 * 0.3 ** 2)) / (
+        (2 * math.pi) ** (dim / 2) * 0.3 ** dim * math.erf(1 / (0.3 * math.sqrt(2))) ** dim)
+    assert torch.allclose(w, uniform / (0.6 * uniform + 0.4 * gauss))
 
 
 def test_heat_loss_on_a_sphere_sdf_matches_the_integral():
