@@ -194,11 +194,11 @@ class Settings:
 # The report's weights for (6); for (10) the official HotSpot code's (configs/hotspot_nie.toml)
 # but two. The heat weight: that code adds up loss / pdf over its samples, with each sample's
 # own component's pdf (uniform or Gaussian), which makes two estimates of the integral (9)
-# added together: its 20 is our 40 (at 20 the cage's hollow fills). The eikonal weight
-# starts at 3, not 1: in our 500 steps the
-# inside spreads from the small initial sphere along the eikonal term, and with 1 it does
-# not reach the bracket's far corners, which break into fragments. No SP: with it the
-# cage's hollow fills (tutorial, section 8.3).
+# added together: its 20 is our 40 (at a sixteenth of that the cage's hollow fills). The
+# eikonal weight starts at 3, not 1: in our 500 steps the inside spreads from the small
+# initial sphere along the eikonal term, and with 1 it does not reach the bracket's far
+# corners, which break into fragments. No SP: with it the cage's hollow fills (tutorial,
+# section 8.3).
 LOSS_PRESETS = {
     "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0,
                   heat_lambda=15.0, eikonal_ramp=1.0, eikonal_hold=1.0, heat_ramp=1.0, heat_hold=1.0,
@@ -697,29 +697,6 @@ def heat_loss(f_off, grad_off, lam, weight=None):
 LOSS_TERMS = ("surface", "normal", "eikonal", "offsurface", "heat")
 
 
-def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=None, importance=None):
-    """The weighted terms of (6) or (10) that have a non-zero weight. The first
-    n_surface rows of f and grad are surface samples, the rest off-surface ones,
-    whose importance weights for the heat term are `importance`. weights: the
-    terms' weights and lambda at this step (loss_weights; default: at the start).
-    For a chunk of a batch of `batch` surface and `batch` off-surface points, each
-    term's mean is weighted by the chunk's share of the points it averages over, so
-    that the chunks' terms add up to the batch's."""
-    n_off = len(f) - n_surface
-    share = dict.fromkeys(LOSS_TERMS, 1.0) if batch is None else dict(
-        surface=n_surface / batch, normal=n_surface / batch, eikonal=len(f) / (2 * batch),
-        offsurface=n_off / batch, heat=n_off / batch)
-    f_off, grad_off = f[n_surface:], grad[n_surface:]
-    compute = dict(surface=lambda: surface_loss(f[:n_surface]),
-                   normal=lambda: normal_loss(grad[:n_surface], normals),
-                   eikonal=lambda: eikonal_loss(grad),
-                   offsurface=lambda: offsurface_loss(f_off, s.gamma),
-                   heat=lambda: heat_loss(f_off, grad_off, weights["lambda"], importance))
-    weights = weights or loss_weights(0.0, s)
-    return {name: weights[name] * share[name] * compute[name]()
-            for name in LOSS_TERMS if weights[name] > 0 and share[name] > 0}
-
-
 def ramp(t, start, factor, hold):
     """HotSpot's schedule at the fraction t of training: `start` until t = hold, then
     linearly to factor * start at t = 1."""
@@ -736,6 +713,29 @@ def loss_weights(t, s: Settings):
     weights["heat"] = ramp(t, s.w_heat, s.heat_ramp, s.heat_hold)
     weights["lambda"] = ramp(t, s.heat_lambda, s.lambda_ramp, s.lambda_hold)
     return weights
+
+
+def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=None, importance=None):
+    """The weighted terms of (6) or (10) that have a non-zero weight. The first
+    n_surface rows of f and grad are surface samples, the rest off-surface ones,
+    whose importance weights for the heat term are `importance`. weights: the
+    terms' weights and lambda at this step (loss_weights; default: at the start).
+    For a chunk of a batch of `batch` surface and `batch` off-surface points, each
+    term's mean is weighted by the chunk's share of the points it averages over, so
+    that the chunks' terms add up to the batch's."""
+    weights = weights or loss_weights(0.0, s)
+    n_off = len(f) - n_surface
+    share = dict.fromkeys(LOSS_TERMS, 1.0) if batch is None else dict(
+        surface=n_surface / batch, normal=n_surface / batch, eikonal=len(f) / (2 * batch),
+        offsurface=n_off / batch, heat=n_off / batch)
+    f_off, grad_off = f[n_surface:], grad[n_surface:]
+    compute = dict(surface=lambda: surface_loss(f[:n_surface]),
+                   normal=lambda: normal_loss(grad[:n_surface], normals),
+                   eikonal=lambda: eikonal_loss(grad),
+                   offsurface=lambda: offsurface_loss(f_off, s.gamma),
+                   heat=lambda: heat_loss(f_off, grad_off, weights["lambda"], importance))
+    return {name: weights[name] * share[name] * compute[name]()
+            for name in LOSS_TERMS if weights[name] > 0 and share[name] > 0}
 
 
 def offsurface_points(n, dim, s: Settings, device):
