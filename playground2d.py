@@ -24,6 +24,7 @@ pictures of a whole field, and metrics against the exact field. The tour:
 Every 2D fit is measured against the exact SDF (metrics.md).
 """
 import argparse
+import dataclasses
 import functools
 import sys
 import time
@@ -172,7 +173,7 @@ def field_on_grid(field, n=GRID, alpha=0.0, samples=1):
     x = torch.from_numpy(grid_points(n)).float()
     if alpha == 0:
         return field(x).numpy().reshape(n, n)
-    f = sum(field(x, sp_sdf.noisy_query(x, alpha)) for _ in range(samples)) / samples
+    f = sum(field(x, sp_sdf.sp_noise(x, alpha)) for _ in range(samples)) / samples
     return f.numpy().reshape(n, n)
 
 
@@ -275,18 +276,15 @@ def zigzag(x):
 def fit_line(s, seeds):
     """f on LINE_X for S = {-1, +1}, from several random starts (no geometric
     initialisation, which would start at the answer), in the units of x."""
-    points = torch.tensor([[-0.5], [0.5]])
-    normals = torch.tensor([[-1.0], [1.0]])
+    cloud = sp_sdf.PointCloud(np.array([[-0.5], [0.5]], np.float32), np.array([[-1.0], [1.0]], np.float32),
+                              np.zeros(1), 2.0)
     curves = []
     for seed in seeds:
         torch.manual_seed(seed)
-        field = sp_sdf.SDFField(s, dim=1)
+        field = sp_sdf.make_field(s, dim=1)
         for layer in [*field.hidden, field.out]:
             layer.reset_parameters()  # PyTorch's random initialisation
-        opt = sp_sdf.make_optimizer(field, s)
-        for step in range(s.iters):
-            sp_sdf.training_step(field, opt, points, normals, s, sp_sdf.sp_alpha(step, s),
-                                 sp_sdf.loss_weights(step / s.iters, s))
+        field = sp_sdf.train(cloud, dataclasses.replace(s, seed=seed), progress=False, field=field)[0]
         with torch.no_grad():
             curves.append(2 * field(torch.from_numpy(LINE_X / 2).float()[:, None]).numpy())
     return curves
@@ -394,10 +392,10 @@ def experiment_encoding(args, out):
     field = fit_2d(shape, settings_2d(args))
     enc = field.encoding
     with torch.no_grad():
-        features = enc(torch.from_numpy(grid_points()).float()).numpy()  # (F * L, GRID^2)
+        features = enc(torch.from_numpy(grid_points()).float()).numpy().T  # (F * L, GRID^2)
     fig, axes = plt.subplots(1, 5, figsize=(15.5, 3.4), dpi=100)
     for ax, l in zip(axes, [0, 2, enc.n_dense - 1, enc.levels - 1]):
-        res = int(enc.res[l])
+        res = enc.resolutions[l]
         image = features[l].reshape(GRID, GRID)  # feature 0 of level l
         v = np.percentile(np.abs(image), 99)  # a few extreme entries would wash out the rest
         ax.imshow(image.T, origin="lower", extent=(-1, 1, -1, 1), cmap="PuOr", vmin=-v, vmax=v)

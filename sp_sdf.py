@@ -73,10 +73,7 @@ class Settings:
                               "uniformly in [-1,1]^3 (the report: 250,000 on a GPU)", ge=1)
     chunk: int = knob(2 ** 15, "points (surface and off-surface) evaluated at once in a step: "
                                "memory grows with this, and only 200 bytes a point with --batch", ge=1)
-    # Learning rates, chosen on the creature (500 steps, 10k + 10k points, SP exp, the 2^19
-    # table then; Chamfer at 128^3): table/MLP 1e-2/1e-3 gave 0.0103 with a blob on the
-    # back, 3e-3/1e-3 0.0070, 1e-3/1e-3 0.0069 but 5 pieces, 3e-3/3e-3 0.0074 with a rough
-    # tail. (The official code's 1e-4 suits its 8000 steps of 250k points, not 500 of 10k.)
+    # chosen on the creature; the official code's 1e-4 suits its 8000 steps of 250k points
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
     lr_table: float = knob(3e-3, "Adam learning rate of the hash table: each entry sees few "
                                  "points per step, so it takes larger steps than the MLP", gt=0)
@@ -138,23 +135,15 @@ class Settings:
     # the field
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
-    # 2^16 table entries per level, not the official code's 2^19 (--preset paper restores
-    # it). With the default 500 steps of 10k + 10k points the larger table fitted no better
-    # beyond the spread between seeds: default runs, seeds 0-2, mean Chamfer (at 256^3)
-    # with 2^19 / 2^17 / 2^16 entries: creature 0.0063 / 0.0064 / 0.0054, knot 0.0092 /
-    # 0.0092 / 0.0082, cage 0.0132 / 0.0124 / 0.0126, and the Stanford bunny (a mesh, not
-    # shipped) 0.0044 / 0.0055 / 0.0049; the creature's three seeds alone span 0.0048-0.0074
-    # with 2^19. The pictures showed the same ears, legs and blobs. With 2^16 the table,
-    # its gradient and Adam's two averages are 29 MB instead of 195: 7x fewer numbers to
-    # zero, clip and update, and they stay in the CPU's caches (here streaming reads run at
-    # 40 GB/s up to about 64 MB, at half that beyond). A step took 93 ms against 92 with
-    # 2^14 and 134 with 2^19 (alternated in one process), and the default run trains in
-    # 45 s instead of 60.
+    # 2^16 rows, not the official code's 2^19 (--preset paper): in 500 steps of 10k points
+    # the larger table fits no better, and the smaller one stays in the CPU's caches
     log2_table: int = knob(16, "log2 of the hash-table entries per level (the official code: 19)",
                            ge=4, le=24)
     base_res: int = knob(16, "grid resolution of the coarsest level", ge=1)
     finest_res: int = knob(2048, "grid resolution of the finest level", ge=1, le=2 ** 16)
     smoothstep: bool = knob(False, "interpolate with smoothstep t^2(3-2t), which makes grad f continuous")
+    fast: bool = knob(True, "compute the field with FastSDFField, the same numbers as the plain "
+                            "SDFField (--no-fast: nn.Linear layers and autograd)")
     hidden: int = knob(64, "MLP width", ge=1)
     layers: int = knob(2, "MLP hidden layers", ge=1)
     skip: int = knob(0, "hidden layer that gets the input again (0: none; the paper preset: 4)", ge=0)
@@ -171,6 +160,8 @@ class Settings:
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
     lipschitz: float = knob(2.0, "meshing computes f point by point only where the surface can be "
                                  "if |grad f| <= this (0: at every grid point)", ge=0)
+    up: str = knob("auto", "the previews' up axis; auto: y for a mesh input (the OBJ convention "
+                           "of most scans), z for an .xyz (as in shapes/)", choices=("auto", "x", "y", "z"))
     samples: int = knob(100_000, "points sampled for each metric (Chamfer, Hausdorff, IoU)", ge=1,
                         le=10_000_000)
 
@@ -379,16 +370,16 @@ def sample_mesh(mesh, n, seed):
 
 
 class HashEncoding(nn.Module):
-    """Multiresolution hash encoding of points in [-1, 1]^dim (dim = 2 or 3).
+    """Multiresolution hash encoding of points in [-1, 1]^dim (dim = 1, 2 or 3).
 
     Level l is a grid of resolution res_l = floor(base * b^l), b chosen so that the
-    last level has the finest resolution. Each grid vertex owns F features in a
-    table: coarse levels whose (res+1)^dim vertices fit in T entries are stored
-    densely (one entry per vertex, no collisions); finer levels share T entries
-    through the spatial hash of [2], xor_k(i_k * prime_k) mod T, computed with
-    uint32 wrap-around like tiny-cuda-nn. The features of x are the (bi/tri)linear
-    interpolation of its cell's 2^dim corners, for all levels in one gather; on
-    request the interpolation also gives their derivatives with respect to x.
+    last level has the finest resolution. Each grid vertex owns F features, a column
+    of the table (F, rows). A coarse level whose (res+1)^dim vertices fit in T rows
+    stores them densely, one row per vertex; a finer level shares T rows through the
+    spatial hash of [2], xor_k(i_k * prime_k) mod T, whose collisions the MLP sorts
+    out. The features of x at a level are the linear interpolation of the features
+    at the 2^dim corners of its cell. This is the plain version, a loop over the
+    levels; FastHashEncoding below computes the same numbers for all levels at once.
     """
     PRIMES = (1, 2654435761, 805459861)
 
@@ -396,175 +387,50 @@ class HashEncoding(nn.Module):
                  finest_res=2048, smoothstep=False):
         super().__init__()
         growth = math.exp((math.log(finest_res) - math.log(base_res)) / max(levels - 1, 1))
-        # The 1e-6 guards floating point: 16 * growth**15 evaluates to 2047.9999...
-        res = [math.floor(base_res * growth ** l + 1e-6) for l in range(levels)]
-        table_size = 2 ** log2_table
-        sizes = [min((r + 1) ** dim, table_size) for r in res]
-        self.dim, self.levels, self.features = dim, levels, features
-        self.table_size, self.smoothstep = table_size, smoothstep
-        self.register_buffer("res", torch.tensor(res), persistent=False)
-        self.n_dense = sum((r + 1) ** dim <= table_size for r in res)
-        self.register_buffer("offset", torch.tensor([0] + sizes[:-1]).cumsum(0), persistent=False)
-        # dense index of vertex i: sum_k i_k * (res+1)^k
-        self.register_buffer("stride", torch.tensor([[(r + 1) ** k for k in range(dim)] for r in res]),
-                             persistent=False)
-        self.register_buffer("primes", torch.tensor(self.PRIMES[:dim]), persistent=False)
-        # the step from a cell's lower corner to its corner c on the dense levels
-        corners = torch.tensor(list(itertools.product((0, 1), repeat=dim)))  # (2^dim, dim), c_0 slowest
-        self.register_buffer("corner_step", self.stride[:self.n_dense] @ corners.T, persistent=False)
-        # The table is stored as F planes of rows, (F, rows): adding the gradients back
-        # into a plane is several times faster on a CPU than into rows of F numbers
-        # (measured here with 2^19 entries: 26 against 120 ms for one step's scatter).
-        # [2] initialises it uniformly in +-1e-4, so the encoding starts near zero.
+        # the 1e-6 guards floating point: 16 * growth**15 evaluates to 2047.9999...
+        self.resolutions = [math.floor(base_res * growth ** l + 1e-6) for l in range(levels)]
+        self.table_size = 2 ** log2_table
+        sizes = [min((r + 1) ** dim, self.table_size) for r in self.resolutions]
+        self.offsets = [sum(sizes[:l]) for l in range(levels)]  # each level's first row
+        self.n_dense = sum((r + 1) ** dim <= self.table_size for r in self.resolutions)  # dense: a prefix
+        self.dim, self.levels, self.features, self.smoothstep = dim, levels, features, smoothstep
+        # [2] initialises the table uniformly in +-1e-4, so the encoding starts near zero
         self.table = nn.Parameter(torch.empty(features, sum(sizes)).uniform_(-1e-4, 1e-4))
 
     @property
     def out_dim(self):
         return self.levels * self.features
 
-    def forward(self, x, jacobian=False):
-        """x: (N, dim) in [-1, 1] (clamped) -> features (features * levels, N), one column
-        per point (feature f of level l in row f * levels + l), and with jacobian=True also
-        their derivatives d features / dx, (dim, features * levels, N). Arrays are laid out
-        (..., level, ..., point): each level's numbers lie together, and every operation
-        runs along long rows of points."""
-        x = x.T.contiguous()  # (dim, N): a row per axis, so that the arrays below are rows
-        # position in grid units per level and axis, (L, dim, N)
-        p = (x.clamp(-1, 1) + 1) / 2 * self.res[:, None, None]
-        # the cell's lower corner: floor(p), but x = 1 exactly stays in the last cell
-        lower = torch.minimum(p.detach().floor(), self.res[:, None, None] - 1.0)
-        t = p - lower  # position inside the cell, in [0, 1]
-        dt = self.res[:, None, None] / 2 * (x.abs() <= 1)  # dt/dx: 0 where the clamp holds x
-        if self.smoothstep:
-            t, dt = t * t * (3 - 2 * t), dt * 6 * t * (1 - t)
-        index = self.corner_index(lower.long())                                   # (L, 2^dim, N)
-        if jacobian and not t.requires_grad:  # training: only the table needs gradients
-            return Interpolate.apply(self.table, index, t, dt)
-        return interpolate(corner_values(self.table, index), t, dt, jacobian)
+    def forward(self, x):
+        """x (N, dim), clamped to the box -> features (N, F * levels); feature f of
+        level l is column f * levels + l."""
+        x = x.clamp(-1, 1)
+        per_level = []
+        for level, res in enumerate(self.resolutions):
+            p = (x + 1) / 2 * res                               # x in grid units
+            lower = p.detach().floor().clamp(max=res - 1)       # the cell (x = 1: the last one)
+            t = p - lower                                       # where x lies in it, [0, 1]^dim
+            if self.smoothstep:  # t^2 (3 - 2t) instead of t: grad f continuous across cells
+                t = t * t * (3 - 2 * t)
+            value = 0
+            for corner in itertools.product((0, 1), repeat=self.dim):
+                c = torch.tensor(corner, device=x.device)
+                weight = torch.where(c == 1, t, 1 - t).prod(1)  # the (bi/tri)linear weight
+                rows = self.offsets[level] + self.vertex_row(lower.long() + c, res)
+                value = value + weight[:, None] * self.table[:, rows].T
+            per_level.append(value)                             # (N, F)
+        return torch.stack(per_level, 2).flatten(1)
 
-    def corner_index(self, lower):
-        """Table row of every corner of the cells with lower corners `lower` (L, dim, N),
-        as (L, 2^dim, N), c_0 slowest. Corner c has coordinate lower_k + c_k on axis k.
-        Dense levels (a prefix, since resolution grows with the level) store vertex i at
-        sum_k i_k * stride_k: linear, so corner c lies a fixed step sum_k c_k * stride_k
-        from the lower corner. Hashed levels store it at xor_k i_k * prime_k mod T; xor
-        does not distribute over +, so every corner is hashed. The products stay below
-        2^49 in int64 (coordinates <= 2^16), so their low 32 bits are the uint32 products
-        of tiny-cuda-nn; T is a power of two, so 'mod T' keeps the low log2(T) bits, and
-        as xor acts bit by bit they can be kept before the xor, on the 2 * dim parts
-        rather than the 2^dim corners. Both kinds of level are written into one
-        preallocated array, the hashed corners by their last xor (xoring them in int32
-        into an array of their own and adding the offsets from there into this one made
-        a training step 3% slower here)."""
-        d = self.n_dense
-        index = lower.new_empty(self.levels, 2 ** self.dim, lower.shape[-1])
-        base = (lower[:d] * self.stride[:d, :, None]).sum(1) + self.offset[:d, None]  # (d, N)
-        torch.add(base[:, None, :], self.corner_step[:, :, None], out=index[:d])
-        h = lower[d:] * self.primes[:, None]                                # i_k prime_k
-        # (i_k + 1) prime_k = i_k prime_k + prime_k: one product per axis, not two
-        parts = torch.stack([h, h + self.primes[:, None]], 2).bitwise_and_(self.table_size - 1)
-        xor_corners(parts, out=index[d:])
-        index[d:] += self.offset[d:, None, None]
-        return index
-
-
-def xor_corners(parts, out):
-    """The hash of every corner from per-axis parts: parts (L, dim, 2, N) holds, for each
-    axis k, the part of choosing c_k = 0 or 1; out (L, 2^dim, N) receives
-    part_0[c_0] ^ part_1[c_1] ^ ... for every corner c (c_0 the slowest). An outer
-    product with xor for the product: starting from one corner holding 0 (0 ^ v = v),
-    each axis doubles the corners, the last one straight into out."""
-    L, dim, _, N = parts.shape
-    corners = parts.new_zeros(L, 1, N)
-    for k in range(dim - 1):
-        corners = torch.bitwise_xor(corners[:, :, None], parts[:, k, None]).flatten(1, 2)
-    torch.bitwise_xor(corners[:, :, None], parts[:, -1, None], out=out.unflatten(1, (-1, 2)))
-
-
-def corner_values(table, index):
-    """The table's rows at the corners' indices (L, 2^dim, N), in one gather for all
-    levels and features: (F, L, 2^dim, N). (torch.gather runs on both cores; index_select
-    along the rows ran on one, 1.6x slower here.)"""
-    return table.gather(1, index.flatten().expand(len(table), -1)).view(-1, *index.shape)
-
-
-def interpolate(values, t, dt, jacobian):
-    """The features from the corner values (F, L, 2^dim, N), as (F * L, N), and with
-    jacobian=True their derivatives (dim, F * L, N). Interpolate one axis at a time:
-    the lerp along axis k pairs the corners that differ in c_k only (the corner axis
-    holds c_k, c_k+1, ... with c_k slowest) and halves their number; after dim lerps
-    one value is left. The derivative along axis k is that lerp's difference b - a,
-    carried through the later lerps (they are linear), times dt_k/dx_k."""
-    diffs = []
-    for k in range(t.shape[1]):
-        tk = t[:, k, None]                                           # (L, 1, N)
-        diffs = [torch.lerp(*halves(d), tk) for d in diffs]
-        a, b = halves(values)                                        # c_k = 0 and 1
-        if jacobian:
-            diffs.append(b - a)
-        values = torch.lerp(a, b, tk)
-    features = values[:, :, 0].flatten(0, 1)                          # (F, L, N) -> (F * L, N)
-    if not jacobian:
-        return features
-    slopes = torch.stack(diffs)[:, :, :, 0] * dt.transpose(0, 1)[:, None]    # (dim, F, L, N)
-    return features, slopes.flatten(1, 2)
-
-
-def halves(values):
-    """The corners with c_k = 0 and with c_k = 1, c_k the slowest of the corner axis."""
-    return values.unflatten(2, (2, -1)).unbind(2)
-
-
-class Interpolate(torch.autograd.Function):
-    """interpolate() of the table's rows at `index`, with the table's gradient written
-    out. Features and derivatives are linear in the table, so the gradient that arrives
-    at them goes back through the lerps, which are linear too: each lerp
-    v = (1 - t) a + t b hands the gradient g of v to its corners as (1 - t) g and t g,
-    and each difference b - a hands its gradient to them as -g and +g. Expanding one
-    axis at a time doubles the corners until all 2^dim have theirs, which are then
-    added into the corners' rows (scatter_add, the gather's mirror image). This is what
-    autograd would do, without retracing every lerp of the forward pass and stacking
-    its pieces; training calls it, since only the table needs gradients there (x is
-    data)."""
-
-    @staticmethod
-    def forward(ctx, table, index, t, dt):
-        ctx.save_for_backward(index, t, dt)
-        ctx.table_shape = table.shape
-        return interpolate(corner_values(table, index), t, dt, jacobian=True)
-
-    @staticmethod
-    def backward(ctx, g_features, g_slopes):
-        index, t, dt = ctx.saved_tensors
-        L, dim = t.shape[:2]
-        # gradients (F * L, N) -> (F, L, 1, N): one corner, the lerps' result, so far
-        g_values = g_features.unflatten(0, (-1, L))[:, :, None]
-        g_diffs = list(g_slopes.unflatten(1, (-1, L))[:, :, :, None]
-                       * dt.transpose(0, 1)[:, None, :, None])     # slope_k = diff_k * dt_k
-        for k in range(dim):  # undo the lerps along axis 0, 1, ...: corners c_0, c_1, ... added
-            tk = t[:, k, None]                                             # (L, 1, N)
-            g_values = undo_lerp(g_values, tk, g_diffs[k])
-            g_diffs[k + 1:] = [undo_lerp(g, tk) for g in g_diffs[k + 1:]]
-        g_table = torch.zeros(ctx.table_shape, dtype=g_values.dtype, device=g_values.device)
-        g_table.scatter_add_(1, index.flatten().expand(len(g_table), -1), g_values.flatten(1))
-        return g_table, None, None, None
-
-
-def undo_lerp(g, t, g_diff=None):
-    """The gradients of a lerp's ends, from the gradient g (..., C, N) of its result
-    v = a + t (b - a) and, if given, g_diff of its difference b - a: b receives
-    t g + g_diff and a the rest, g - t g - g_diff. Returned as (..., 2C, N), with a
-    and b of each pair side by side (the new corner axis the fastest). Both are written
-    straight into that array (out=): 40% faster here than a broadcast product of the
-    weights (1 - t, t) followed by an in-place add."""
-    out = g.new_empty(*g.shape[:-1], 2, g.shape[-1])
-    b = out.select(-2, 1)
-    if g_diff is None:
-        torch.mul(g, t, out=b)
-    else:
-        torch.addcmul(g_diff, g, t, out=b)
-    torch.sub(g, b, out=out.select(-2, 0))
-    return out.flatten(-3, -2)
+    def vertex_row(self, i, res):
+        """The row, within its level, of grid vertices i (N, dim): sum_k i_k (res+1)^k on
+        a dense level, else the hash. The products stay below 2^49 in int64, so their
+        low 32 bits are tiny-cuda-nn's uint32 products, and mod T keeps the low bits."""
+        if (res + 1) ** self.dim <= self.table_size:
+            return (i * (res + 1) ** torch.arange(self.dim, device=i.device)).sum(1)
+        h = i[:, 0] * self.PRIMES[0]
+        for k in range(1, self.dim):
+            h = h ^ (i[:, k] * self.PRIMES[k])
+        return h & (self.table_size - 1)
 
 
 # ----------------------------------------------------------------------------
@@ -572,10 +438,18 @@ def undo_lerp(g, t, g_diff=None):
 
 
 class SDFField(nn.Module):
+    """The field, the plain way: nn.Linear layers, and grad f by autograd.
+
+    With SP the hash grid is queried at the noisy point q = x + noise (reflected into
+    the box), while the MLP sees the clean x, as in the official code; grad f is still
+    taken with respect to x. Change `Encoding` to try another encoding: any module
+    with an `out_dim` that maps (N, dim) points to (N, out_dim) features."""
+    Encoding = HashEncoding
+
     def __init__(self, s: Settings, dim=3):
         super().__init__()
-        self.encoding = HashEncoding(dim, s.levels, s.features, s.log2_table, s.base_res,
-                                     s.finest_res, s.smoothstep)
+        self.encoding = self.Encoding(dim, s.levels, s.features, s.log2_table, s.base_res,
+                                      s.finest_res, s.smoothstep)
         self.dim, self.skip = dim, s.skip
         in_dim = dim + self.encoding.out_dim
         widths = [in_dim] + [s.hidden] * s.layers
@@ -601,37 +475,197 @@ class SDFField(nn.Module):
         nn.init.normal_(self.out.weight, math.sqrt(math.pi / self.out.in_features), 1e-4)
         nn.init.constant_(self.out.bias, -radius)
 
-    def forward(self, x, noisy=None, gradient=False):
-        """f at x, shape (N,). noisy = (q, dq/dx) queries the hash grid at q instead of x
-        (stochastic preconditioning, below); dq/dx (N, dim) is +1, or -1 where q was
-        mirrored at a wall. gradient=True also returns grad_x f, (N, dim).
+    def forward(self, x, noise=None):
+        """f at the points x (N, dim), as (N,); SP's `noise` (N, dim) moves the grid's query."""
+        q = x if noise is None else reflect_into_box(x + noise)[0]
+        inp = torch.cat([x, self.encoding(q)], 1)
+        h = inp
+        for l, layer in enumerate(self.hidden):
+            if l + 1 == self.skip:
+                h = torch.cat([h, inp], 1) / math.sqrt(2)
+            h = self.act(layer(h))
+        return self.out(h)[:, 0]
 
-        grad f comes from the chain rule written out: f depends on x directly and
-        through the encoding, so grad f = df/dx + (d enc/dx)^T df/d enc, with df/d input
-        from the MLP's backward pass by hand and d enc/dx from the encoding. These are
-        ordinary operations, so the losses that depend on grad f need only first
-        derivatives of them; autograd's create_graph=True would instead differentiate
-        its own backward pass, which costs more. Inside, points lie along the last axis,
-        as in the encoding: the input of point n is column n."""
-        q, dq = (x, None) if noisy is None else noisy
-        if not gradient:
-            return self.mlp(torch.cat([x.T, self.encoding(q)]))
-        enc, d_enc = self.encoding(q, jacobian=True)                 # (E, N), (dim, E, N)
+    def sdf_and_grad(self, x, noise=None):
+        """f (N,) and grad_x f (N, dim). create_graph=True keeps the graph of grad f, so
+        that the losses of grad f, (3) and (4), can be differentiated in turn."""
+        with torch.enable_grad():
+            x = x if x.requires_grad else x.detach().requires_grad_()
+            f = self(x, noise)
+            (grad,) = torch.autograd.grad(f.sum(), x, create_graph=True)
+        return f, grad
+
+
+# ----------------------------------------------------------------------------
+# The same computation, faster: all levels in one gather, the points along the last
+# axis of every array (long rows for each operation), the table's gradient and grad f
+# written out by hand. Settings.fast chooses; tests/test_encoding.py checks that the
+# two agree, tests/bench.py times them.
+
+
+class FastHashEncoding(HashEncoding):
+    """HashEncoding for all levels at once, and on request the features' derivatives
+    d features / dx. Arrays are laid out (..., level, ..., point), and a cell's 2^dim
+    corners c are numbered with c_0 varying slowest."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        buffer = lambda name, value: self.register_buffer(name, torch.tensor(value), persistent=False)
+        res, dim = self.resolutions, self.dim
+        buffer("res", res)
+        buffer("offset", self.offsets)
+        buffer("primes", self.PRIMES[:dim])
+        buffer("stride", [[(r + 1) ** k for k in range(dim)] for r in res])  # dense rows
+        corners = torch.tensor(list(itertools.product((0, 1), repeat=dim)))
+        # the step from a cell's lower corner to its corner c, on the dense levels
+        self.register_buffer("corner_step", self.stride[:self.n_dense] @ corners.T, persistent=False)
+
+    def forward(self, x):
+        return self.columns(x).T
+
+    def columns(self, x, jacobian=False):
+        """x: (N, dim) -> features (F * levels, N), a column per point, and with
+        jacobian=True also their derivatives (dim, F * levels, N)."""
+        x = x.T.contiguous()  # (dim, N)
+        p = (x.clamp(-1, 1) + 1) / 2 * self.res[:, None, None]                 # (L, dim, N)
+        lower = torch.minimum(p.detach().floor(), self.res[:, None, None] - 1.0)
+        t = p - lower
+        dt = self.res[:, None, None] / 2 * (x.abs() <= 1)  # dt/dx: 0 where the clamp holds x
+        if self.smoothstep:
+            t, dt = t * t * (3 - 2 * t), dt * 6 * t * (1 - t)
+        index = self.corner_index(lower.long())                                # (L, 2^dim, N)
+        if jacobian and not t.requires_grad:  # training: only the table needs gradients
+            return Interpolate.apply(self.table, index, t, dt)
+        return interpolate(corner_values(self.table, index), t, dt, jacobian)
+
+    def corner_index(self, lower):
+        """Table row of every corner of the cells with lower corners `lower` (L, dim, N),
+        as (L, 2^dim, N). On dense levels corner c lies a fixed step from the lower
+        corner. Hashed levels hash every corner (xor does not distribute over +); as
+        xor and mod T act bit by bit, mod T is taken on the 2 * dim per-axis parts
+        i_k prime_k and (i_k + 1) prime_k rather than on the 2^dim corners."""
+        d = self.n_dense
+        index = lower.new_empty(self.levels, 2 ** self.dim, lower.shape[-1])
+        base = (lower[:d] * self.stride[:d, :, None]).sum(1) + self.offset[:d, None]  # (d, N)
+        torch.add(base[:, None, :], self.corner_step[:, :, None], out=index[:d])
+        h = lower[d:] * self.primes[:, None]
+        parts = torch.stack([h, h + self.primes[:, None]], 2).bitwise_and_(self.table_size - 1)
+        xor_corners(parts, out=index[d:])
+        index[d:] += self.offset[d:, None, None]
+        return index
+
+
+def xor_corners(parts, out):
+    """The hash of every corner from per-axis parts (L, dim, 2, N), part_k[c_k] the
+    part of axis k: out (L, 2^dim, N) gets part_0[c_0] ^ part_1[c_1] ^ ... An outer
+    product with xor for the product: each axis doubles the corners."""
+    L, dim, _, N = parts.shape
+    corners = parts.new_zeros(L, 1, N)
+    for k in range(dim - 1):
+        corners = torch.bitwise_xor(corners[:, :, None], parts[:, k, None]).flatten(1, 2)
+    torch.bitwise_xor(corners[:, :, None], parts[:, -1, None], out=out.unflatten(1, (-1, 2)))
+
+
+def corner_values(table, index):
+    """The table's columns at the corners' rows (L, 2^dim, N) in one gather, (F, L, 2^dim, N)."""
+    return table.gather(1, index.flatten().expand(len(table), -1)).view(-1, *index.shape)
+
+
+def interpolate(values, t, dt, jacobian):
+    """The features from the corner values (F, L, 2^dim, N), as (F * L, N), and with
+    jacobian=True their derivatives (dim, F * L, N). One axis at a time: the lerp along
+    axis k pairs the corners that differ in c_k only and halves their number. The
+    derivative along axis k is that lerp's difference b - a, carried through the later
+    lerps (they are linear), times dt_k/dx_k."""
+    diffs = []
+    for k in range(t.shape[1]):
+        tk = t[:, k, None]                                           # (L, 1, N)
+        diffs = [torch.lerp(*halves(d), tk) for d in diffs]
+        a, b = halves(values)                                        # c_k = 0 and 1
+        if jacobian:
+            diffs.append(b - a)
+        values = torch.lerp(a, b, tk)
+    features = values[:, :, 0].flatten(0, 1)                         # (F * L, N)
+    if not jacobian:
+        return features
+    slopes = torch.stack(diffs)[:, :, :, 0] * dt.transpose(0, 1)[:, None]    # (dim, F, L, N)
+    return features, slopes.flatten(1, 2)
+
+
+def halves(values):
+    """The corners with c_k = 0 and with c_k = 1, c_k the slowest of the corner axis."""
+    return values.unflatten(2, (2, -1)).unbind(2)
+
+
+class Interpolate(torch.autograd.Function):
+    """interpolate() at the table's rows `index`, with the table's gradient written out.
+    Features and derivatives are linear in the table, and so are the lerps: a lerp
+    v = (1 - t) a + t b hands the gradient g of v to its ends as (1 - t) g and t g, a
+    difference b - a hands its gradient to them as -g and +g. Undoing one axis at a
+    time doubles the corners until all 2^dim have theirs, which are then added into
+    their rows (scatter_add, the gather's mirror image)."""
+
+    @staticmethod
+    def forward(ctx, table, index, t, dt):
+        ctx.save_for_backward(index, t, dt)
+        ctx.table_shape = table.shape
+        return interpolate(corner_values(table, index), t, dt, jacobian=True)
+
+    @staticmethod
+    def backward(ctx, g_features, g_slopes):
+        index, t, dt = ctx.saved_tensors
+        L, dim = t.shape[:2]
+        g_values = g_features.unflatten(0, (-1, L))[:, :, None]              # (F, L, 1, N)
+        g_diffs = list(g_slopes.unflatten(1, (-1, L))[:, :, :, None]
+                       * dt.transpose(0, 1)[:, None, :, None])     # slope_k = diff_k * dt_k
+        for k in range(dim):
+            tk = t[:, k, None]
+            g_values = undo_lerp(g_values, tk, g_diffs[k])
+            g_diffs[k + 1:] = [undo_lerp(g, tk) for g in g_diffs[k + 1:]]
+        g_table = torch.zeros(ctx.table_shape, dtype=g_values.dtype, device=g_values.device)
+        g_table.scatter_add_(1, index.flatten().expand(len(g_table), -1), g_values.flatten(1))
+        return g_table, None, None, None
+
+
+def undo_lerp(g, t, g_diff=None):
+    """The gradients of a lerp's ends from the gradient g (..., C, N) of its result
+    v = a + t (b - a) and, if given, g_diff of its difference b - a: b gets t g + g_diff,
+    a the rest. Returned as (..., 2C, N), a and b of each pair side by side."""
+    out = g.new_empty(*g.shape[:-1], 2, g.shape[-1])
+    b = out.select(-2, 1)
+    if g_diff is None:
+        torch.mul(g, t, out=b)
+    else:
+        torch.addcmul(g_diff, g, t, out=b)
+    torch.sub(g, b, out=out.select(-2, 0))
+    return out.flatten(-3, -2)
+
+
+class FastSDFField(SDFField):
+    """SDFField with FastHashEncoding, the points as columns, and grad f from the chain
+    rule written out: grad f = df/dx + (d enc/dq)^T df/d enc (times dq/dx, -1 where q
+    was mirrored at a wall). df/d input comes from the MLP's backward pass by hand, so
+    the losses of grad f need first derivatives only, where autograd's create_graph
+    would differentiate its own backward pass."""
+    Encoding = FastHashEncoding
+
+    def forward(self, x, noise=None):
+        q = x if noise is None else reflect_into_box(x + noise)[0]
+        return self.mlp(torch.cat([x.T, self.encoding.columns(q)]))
+
+    def sdf_and_grad(self, x, noise=None):
+        q, dq = (x, None) if noise is None else reflect_into_box(x + noise)
+        enc, d_enc = self.encoding.columns(q, jacobian=True)         # (E, N), (dim, E, N)
         f, df = self.mlp(torch.cat([x.T, enc]), backward=True)      # df: (dim + E, N)
         df_x, df_enc = df.split([self.dim, len(enc)])
-        grad_q = (d_enc * df_enc).sum(1)          # the encoding's part, (dim, N), w.r.t. q
-        if dq is not None:  # q moves with x axis by axis, so dq/dx scales each component
+        grad_q = (d_enc * df_enc).sum(1)                             # (dim, N)
+        if dq is not None:
             grad_q = grad_q * dq.T
-        grad = df_x + grad_q
-        # to (N, dim) by a copy, whose backward is a copy too: a .T view would hand the
-        # losses (and their gradient, the backward pass) arrays that run across rows,
-        # which made the step 5% slower here
-        return f, torch.stack(tuple(grad), 1)
+        return f, torch.stack(tuple(df_x + grad_q), 1)               # (N, dim), a copy
 
     def mlp(self, inp, backward=False):
-        """The MLP on its input (width, N), one column per point: h <- act(W h + b);
-        with backward=True also df/d input, by backpropagation: delta = df/dh goes
-        back through each layer as delta <- W^T (delta * act'(W h + b))."""
+        """The MLP on its input (width, N): h <- act(W h + b); with backward=True also
+        df/d input, by backpropagation: delta <- W^T (delta * act'(W h + b))."""
         h, pre = inp, []
         for l, layer in enumerate(self.hidden):
             if l + 1 == self.skip:
@@ -650,12 +684,16 @@ class SDFField(nn.Module):
         return f, delta + d_skip
 
     def act_slope(self, z):
-        """act'(z): a step for ReLU, the logistic function for Softplus(beta). (PyTorch's
-        Softplus turns into the identity past beta * z = 20, where the logistic function is
-        1 - 2e-9: the two slopes agree to that.)"""
+        """act'(z): a step for ReLU, the logistic function for Softplus(beta) (whose
+        PyTorch version turns linear past beta z = 20, where the two agree to 2e-9)."""
         if isinstance(self.act, nn.ReLU):
             return (z > 0).to(z.dtype)
         return torch.sigmoid(self.act.beta * z)
+
+
+def make_field(s: Settings, dim=3):
+    """The field that Settings.fast chooses, untrained."""
+    return (FastSDFField if s.fast else SDFField)(s, dim)
 
 
 # ----------------------------------------------------------------------------
@@ -788,9 +826,10 @@ def reflect_into_box(x):
     return torch.where(mirrored, 4 - y, y) - 1, 1 - 2 * mirrored.to(x.dtype)
 
 
-def noisy_query(x, alpha):
-    """x + alpha * diagonal * N(0, I), reflected into the box, and its slope dq/dx."""
-    return reflect_into_box(x + alpha * DIAGONAL * torch.randn_like(x))
+def sp_noise(x, alpha):
+    """SP's offsets of the grid's queries, alpha * diagonal * N(0, I), one per point of x;
+    the field queries the grid at x + noise, reflected into the box."""
+    return alpha * DIAGONAL * torch.randn_like(x)
 
 
 # ----------------------------------------------------------------------------
@@ -808,18 +847,15 @@ def pick_device(name):
     return torch.device(name)
 
 
-def train(cloud: PointCloud, s: Settings, progress=True):
-    """Fit a field to the cloud; return it and the per-step log rows."""
+def train(cloud: PointCloud, s: Settings, progress=True, field=None):
+    """Fit a field (by default a new one, make_field) to the cloud; return it and the
+    per-step log rows."""
     from tqdm import tqdm
     device = pick_device(s.device)
-    # Far from the surface Softplus(beta=100) and its slope underflow below 1e-38 into
-    # subnormal numbers, which CPUs compute with many times slower; they are zeros for
-    # the fit, so let the CPU treat them as zeros (PyTorch sets this for the calling
-    # thread; measured here, 8% of a step with 2 threads, 16% with 1).
-    torch.set_flush_denormal(True)
-    keep_freed_memory()
+    speed_up_cpu()
     torch.manual_seed(s.seed)
-    field = SDFField(s, dim=cloud.points.shape[1]).to(device)  # 3, or 2 in playground2d.py
+    dim = cloud.points.shape[1]  # 3, or 1 and 2 in playground2d.py
+    field = (field or make_field(s, dim)).to(device)
     points = torch.from_numpy(cloud.points).to(device)
     normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
     opt = make_optimizer(field, s)
@@ -836,16 +872,60 @@ def train(cloud: PointCloud, s: Settings, progress=True):
     return field, log
 
 
-def keep_freed_memory():
-    """Let the C library keep the memory a training step frees, for the next step. Every
-    step allocates and frees the same big arrays: 20 MB of corner indices, 20 MB of
-    corner values, the table's gradient, ... glibc, the C library of Linux, hands large
-    blocks back to the OS when they are freed, and trims the heap when its top is free;
-    the next step then gets fresh pages, which the OS zeroes one 4 kB page at a time on
-    first touch: 5-10k page faults a step, 5-10% of the step's time here (with the
-    official code's 2^19 table 15k, 15-20%). Serving every block from the heap and never
-    trimming it removes them (the memory stays with the process until it ends). Other
-    C libraries (macOS, Windows) are left as they are."""
+def make_optimizer(field, s: Settings):
+    """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still
+    move; the table and the MLP have their own learning rates. fused: one pass over
+    the table's numbers instead of a dozen."""
+    device = field.encoding.table.device
+    mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
+    return torch.optim.Adam([dict(params=[field.encoding.table], lr=s.lr_table),
+                             dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
+                            fused=device.type in ("cpu", "cuda"))
+
+
+def training_step(field, opt, points, normals, s: Settings, alpha, weights=None):
+    """One step of Adam on the loss (6) or (10) with the terms' `weights` (default:
+    at the start), on a fresh batch: s.batch surface points drawn from the cloud and
+    as many off-surface points (offsurface_points).
+    The batch is evaluated in chunks of s.chunk points, each chunk's loss
+    back-propagated at once, so that memory is set by the chunk; their gradients add
+    up to the batch's. Returns the weighted loss terms as numbers."""
+    pick = torch.randint(len(points), (s.batch,), device=points.device)
+    off, importance = offsurface_points(s.batch, points.shape[1], s, points.device)
+    x = torch.cat([points[pick], off])
+    normals = None if normals is None else normals[pick]
+    noise = sp_noise(x, alpha) if alpha > 0 else None  # drawn per point, for the whole batch
+    opt.zero_grad(set_to_none=True)
+    totals = {}
+    n_chunks = -(-len(x) // s.chunk)  # chunks of equal size: freed memory fits the next one
+    for start, end in itertools.pairwise(len(x) * c // n_chunks for c in range(n_chunks + 1)):
+        rows = slice(start, end)
+        f, grad = field.sdf_and_grad(x[rows], None if noise is None else noise[rows])
+        n_surface = min(max(s.batch - start, 0), len(f))  # surface points come first
+        off_rows = slice(start + n_surface - s.batch, end - s.batch)
+        terms = loss_terms(s, f, grad, None if normals is None else normals[start:start + n_surface],
+                           n_surface, s.batch, weights, None if importance is None else importance[off_rows])
+        if terms:  # a chunk of off-surface points only has no terms of the surface's
+            sum(terms.values()).backward()
+        for name, term in terms.items():
+            totals[name] = totals.get(name, 0.0) + term.detach()
+    nn.utils.clip_grad_norm_(field.parameters(), 1.0)  # as the official SP code
+    opt.step()
+    return {name: total.item() for name, total in totals.items()}
+
+
+# ----------------------------------------------------------------------------
+# Speed: two settings of the CPU's C runtime that make every training step faster,
+# and change nothing in the results.
+
+
+def speed_up_cpu():
+    """Far from the surface Softplus(beta=100) and its slope underflow into subnormal
+    numbers, which CPUs compute many times slower: flush them to zero (for the calling
+    thread). And let glibc keep the memory a step frees for the next step: each step
+    allocates and frees the same big arrays, and fresh pages from the OS are zeroed one
+    page fault at a time. Other C libraries are left as they are."""
+    torch.set_flush_denormal(True)
     try:
         mallopt = ctypes.CDLL("libc.so.6").mallopt
     except (OSError, AttributeError):
@@ -853,6 +933,10 @@ def keep_freed_memory():
     M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's malloc.h
     mallopt(M_MMAP_THRESHOLD, 2 ** 30)  # blocks up to 1 GB from the heap
     mallopt(M_TRIM_THRESHOLD, 2 ** 31 - 1)  # and freed memory kept for reuse
+
+
+# ----------------------------------------------------------------------------
+# Memory: refuse settings that would not fit, before anything runs.
 
 
 def memory_needed(s: Settings, dim=3):
@@ -924,61 +1008,6 @@ def is_out_of_memory(error):
     torch.OutOfMemoryError."""
     return (isinstance(error, (MemoryError, torch.OutOfMemoryError))
             or "can't allocate memory" in str(error) or "out of memory" in str(error))
-
-
-def make_optimizer(field, s: Settings):
-    """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still
-    move; the table and the MLP have their own learning rates. fused: one pass over
-    the table's 1.8M numbers instead of a dozen (6x faster on a CPU)."""
-    device = field.encoding.table.device
-    mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
-    return torch.optim.Adam([dict(params=[field.encoding.table], lr=s.lr_table),
-                             dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
-                            fused=device.type in ("cpu", "cuda"))
-
-
-def training_step(field, opt, points, normals, s: Settings, alpha, weights=None):
-    """One step of Adam on the loss (6) or (10) with the terms' `weights` (default:
-    at the start), on a fresh batch: s.batch surface points drawn from the cloud and
-    as many off-surface points (offsurface_points).
-    The batch is evaluated in chunks of s.chunk points, each chunk's loss
-    back-propagated at once, so that memory is set by the chunk; their gradients add
-    up to the batch's. Returns the weighted loss terms as numbers."""
-    pick = torch.randint(len(points), (s.batch,), device=points.device)
-    off, importance = offsurface_points(s.batch, points.shape[1], s, points.device)
-    x = torch.cat([points[pick], off])
-    normals = None if normals is None else normals[pick]
-    noisy = noisy_query(x, alpha) if alpha > 0 else None  # drawn per point, for the whole batch
-    opt.zero_grad(set_to_none=True)
-    totals = {}
-    n_chunks = -(-len(x) // s.chunk)  # chunks of equal size: freed memory fits the next one
-    for start, end in itertools.pairwise(len(x) * c // n_chunks for c in range(n_chunks + 1)):
-        rows = slice(start, end)
-        f, grad = field(x[rows], None if noisy is None else (noisy[0][rows], noisy[1][rows]),
-                        gradient=True)
-        n_surface = min(max(s.batch - start, 0), len(f))  # surface points come first
-        off_rows = slice(start + n_surface - s.batch, end - s.batch)
-        terms = loss_terms(s, f, grad, None if normals is None else normals[start:start + n_surface],
-                           n_surface, s.batch, weights, None if importance is None else importance[off_rows])
-        if terms:  # a chunk of off-surface points only has no terms of the surface's
-            sum(terms.values()).backward()
-        for name, term in terms.items():
-            totals[name] = totals.get(name, 0.0) + term.detach()
-    clip_gradient(field.parameters(), 1.0)  # as the official SP code
-    opt.step()
-    return {name: total.item() for name, total in totals.items()}
-
-
-def clip_gradient(parameters, max_norm):
-    """Scale the whole gradient (all parameters together) down to length max_norm if it
-    is longer: what torch.nn.utils.clip_grad_norm_ computes, with the squared lengths
-    as dot products, which read the table's 1.8M numbers twice as fast as norm() here.
-    (Here the gradient is always longer: its length is in the hundreds or thousands.)"""
-    grads = [p.grad for p in parameters if p.grad is not None]
-    norm = torch.stack([g.flatten().dot(g.flatten()) for g in grads]).sum().sqrt()
-    scale = (max_norm / (norm + 1e-6)).clamp(max=1)
-    for g in grads:
-        g.mul_(scale)
 
 
 # ----------------------------------------------------------------------------
@@ -1225,10 +1254,10 @@ PREVIEW_LIGHT = np.array([-0.4, 0.5, 1.0]) / np.linalg.norm([-0.4, 0.5, 1.0])  #
 PREVIEW_COLOR = np.array([0.85, 0.65, 0.45])
 
 
-def render_preview(mesh, path, title=""):
-    """The mesh, shaded, from three viewpoints side by side."""
+def render_preview(mesh, path, title="", up="z"):
+    """The mesh, shaded, from three viewpoints side by side, the axis `up` upwards."""
     plt = pyplot()
-    images = render_views(mesh, PREVIEW_VIEWS)
+    images = render_views(upright(mesh, up), PREVIEW_VIEWS)
     fig, axes = plt.subplots(1, len(images), figsize=(3.2 * len(images), 3.5), dpi=100)
     for ax, image in zip(axes, images):
         ax.imshow(image)
@@ -1237,6 +1266,21 @@ def render_preview(mesh, path, title=""):
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92, wspace=0)
     fig.savefig(path)
     plt.close(fig)
+
+
+def upright(mesh, up):
+    """The mesh turned so that its axis `up` (x, y or z) becomes z, the renderer's up:
+    a cyclic shift of the coordinates, a rotation (no mirror image)."""
+    import trimesh
+    shift = 2 - "xyz".index(up)
+    return trimesh.Trimesh(np.roll(mesh.vertices, shift, axis=1), mesh.faces, process=False)
+
+
+def preview_up(s: Settings, input_path):
+    """The up axis of the previews: s.up, or for auto the convention of the input's kind."""
+    if s.up != "auto":
+        return s.up
+    return "y" if Path(input_path).suffix.lower() in MESH_SUFFIXES else "z"
 
 
 def render_views(mesh, views, size=320, supersample=2):
@@ -1328,7 +1372,7 @@ def fragments(corners, value, n, chunk=100_000):
                c[f, 0, 2] + u[f, k] * a[f, 2] + v[f, k] * b[f, 2], value_c[f])
 
 
-def plot_compare(previews_or_meshes, logs, path):
+def plot_compare(previews_or_meshes, logs, path, up="z"):
     """Side-by-side runs: one preview per variant (a mesh, or an image from
     render_views) and, below, their total losses on one log axis."""
     plt = pyplot()
@@ -1338,7 +1382,7 @@ def plot_compare(previews_or_meshes, logs, path):
     for i, name in enumerate(names):
         shown = previews_or_meshes[name]
         if not isinstance(shown, np.ndarray):
-            shown = render_views(shown, PREVIEW_VIEWS[:1], size=256)[0]  # the panel's size
+            shown = render_views(upright(shown, up), PREVIEW_VIEWS[:1], size=256)[0]  # the panel's size
         ax = fig.add_subplot(grid[0, i])
         ax.imshow(shown)
         ax.set_title(name, color=f"C{i}", fontsize=10)  # the colour of its loss curve
@@ -1375,22 +1419,17 @@ def compare_table(results):
 # Outputs, written whole or not at all.
 
 
-UMASK = os.umask(0)  # the only way to read the umask is to set it: set it back at once
-os.umask(UMASK)
-
-
 def write_atomic(path, write):
     """Call write(tmp_path) for a temporary file beside `path`, then rename it over
-    `path`: a crash leaves no half-written output."""
+    `path`: a crash leaves no half-written output. write() creates the file, so it
+    gets the permissions of any new file."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.stem, suffix=path.suffix)
-    os.close(fd)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")  # the suffix names the format
     try:
         write(tmp)
-        os.chmod(tmp, 0o666 & ~UMASK)  # mkstemp makes it private; outputs are ordinary files
         os.replace(tmp, path)
     except BaseException:
-        os.unlink(tmp)
+        tmp.unlink(missing_ok=True)
         raise
 
 
@@ -1554,7 +1593,7 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
         "losses.png": lambda tmp: plot_losses(log, tmp),
         "slice.png": lambda tmp: plot_slice(values, tmp, title=f"{name}: f on the plane {normal} = 0",
                                             labels=(u, v)),
-        "preview.png": lambda tmp: render_preview(mesh, tmp, title=name),
+        "preview.png": lambda tmp: render_preview(mesh, tmp, name, preview_up(s, input_path)),
         "model.pt": lambda tmp: save_model(field, tmp)})
     metrics = None
     if cloud.gt_mesh is not None:
@@ -1578,7 +1617,8 @@ def compare(cloud: PointCloud, variants, out, input_path):
     write_outputs(Path(out), {
         "compare.md": lambda tmp: Path(tmp).write_text(table),
         "compare.png": lambda tmp: plot_compare({n: r["mesh"] for n, r in results.items()},
-                                                {n: r["log"] for n, r in results.items()}, tmp)})
+                                                {n: r["log"] for n, r in results.items()}, tmp,
+                                                preview_up(s, input_path))})
     print(table)
     return results
 

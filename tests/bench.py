@@ -1,36 +1,29 @@
 """Speed benchmark of sp_sdf.py (not a test: pytest does not collect it).
 
-    python tests/bench.py                  # everything: about 8 minutes on a 2-core CPU
+    python tests/bench.py                  # everything: about 6 minutes on a 2-core CPU
     python tests/bench.py metrics memory   # some of the parts: training grid metrics memory processes
 
 1. The training step of the default model (10k surface + 10k off-surface points,
-   SP on, siren loss), against a straightforward implementation of the same model
-   written below the way most tutorials write it: a Python loop over the levels,
-   one table lookup per level, corner weights as a product of per-axis factors,
-   and grad f by autograd with create_graph=True (so the losses need a double
-   backward). The script checks that from the same weights and batch both
-   compute the same loss and gradient; then it times each in a process of its
-   own, alternately, and prints the median ms/step of each and their ratio. Both
-   run with sp_sdf's two process settings (subnormal numbers flushed to zero,
-   freed memory kept by the C library), so that only the formulation differs: that
-   is the ratio. The straightforward step is also timed as written, without them,
-   as a script of its own would run.
-   Then what the official code's larger hash table would cost (the same step with
-   2^19 instead of 2^16 entries per level, alternated with the default one), and
-   what chunks cost (the default batch in chunks of 8192 points against one chunk).
+   SP on, siren loss) with sp_sdf's two fields: the fast one (FastSDFField, the
+   default) and the plain one (SDFField, --no-fast: a Python loop over the levels,
+   nn.Linear layers, grad f by autograd with create_graph=True). Each runs in a
+   process of its own, alternately, with the same batches; the script prints the
+   median ms/step of each and their ratio. (tests/test_encoding.py checks that the
+   two compute the same.) Then what the official code's larger hash table would cost
+   (2^19 instead of 2^16 rows per level), what chunks cost (the default batch in
+   chunks of 8192 points against one chunk), and what sp_sdf's two settings of the
+   C runtime (speed_up_cpu) save.
 2. Evaluating the field on a 128^3 and a 256^3 grid, and the metrics of a
    200k-face mesh against a 100k-face one.
-3. Memory: per point of a training step, for sp_sdf's step and the straightforward
-   one, with the default and the paper model; the peak resident memory of the
-   default run and of `--preset paper --iters 3`.
+3. Memory: per point of a training step, for both fields, with the default and the
+   paper model; the peak resident memory of the default run and of
+   `--preset paper --iters 3`.
 4. Peak resident memory of meshing at 512^3, and the time from launching
    `python sp_sdf.py cloud.xyz` with a 100k-point cloud to its first training step,
    each in a fresh process.
 """
 import contextlib
 import dataclasses
-import itertools
-import math
 import multiprocessing
 import multiprocessing.connection
 import statistics
@@ -43,114 +36,16 @@ from pathlib import Path
 import numpy as np
 import torch
 import trimesh
-import torch.nn as nn
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import sp_sdf  # noqa: E402
 
 
-class StraightforwardField(nn.Module):
-    """The model of sp_sdf.SDFField, written plainly: one lookup per level in a loop."""
-
-    def __init__(self, ours: sp_sdf.SDFField):
-        super().__init__()
-        enc = ours.encoding
-        assert ours.dim == 3 and not enc.smoothstep and isinstance(ours.act, nn.Softplus)  # as written here
-        self.res, self.table_size = enc.res.tolist(), enc.table_size
-        # one table per level, holding the same numbers as our single table
-        sizes = [min((r + 1) ** 3, enc.table_size) for r in self.res]
-        self.tables = nn.ParameterList(nn.Parameter(t.detach().T.clone())
-                                       for t in enc.table.split(sizes, 1))
-        self.hidden = nn.ModuleList(nn.Linear(l.in_features, l.out_features) for l in ours.hidden)
-        self.out = nn.Linear(ours.out.in_features, 1)
-        self.skip = ours.skip
-        self.load_state_dict({k: v for k, v in ours.state_dict().items() if not k.startswith("encoding")},
-                             strict=False)
-        self.corners = torch.tensor(list(itertools.product([0, 1], repeat=3)))  # (8, 3)
-
-    def encode(self, x):
-        features = []
-        for res, table in zip(self.res, self.tables):
-            p = (x + 1) / 2 * res
-            lower = torch.clamp(torch.floor(p.detach()), max=res - 1)
-            t = p - lower
-            corner = lower.long()[:, None, :] + self.corners  # (N, 8, 3)
-            if (res + 1) ** 3 <= self.table_size:
-                index = corner[..., 0] + corner[..., 1] * (res + 1) + corner[..., 2] * (res + 1) ** 2
-            else:
-                index = (corner[..., 0] ^ corner[..., 1] * 2654435761 ^ corner[..., 2] * 805459861) \
-                    % self.table_size
-            weight = torch.ones(len(x), 8)
-            for k in range(3):
-                weight = weight * torch.where(self.corners[:, k] == 1, t[:, None, k], 1 - t[:, None, k])
-            features.append((weight[..., None] * table[index]).sum(1))
-        return torch.stack(features, -1).flatten(1)  # sp_sdf's order: feature f of level l at f * L + l
-
-    def forward(self, x, x_encoding):
-        inp = torch.cat([x, self.encode(x_encoding)], -1)
-        h = inp
-        for l, layer in enumerate(self.hidden):
-            if l + 1 == self.skip:
-                h = torch.cat([h, inp], -1) / math.sqrt(2)
-            h = nn.functional.softplus(layer(h), beta=100)
-        return self.out(h).squeeze(-1)
-
-
-def straightforward_step(field, opt, points, normals, s, alpha):
-    """The same step as sp_sdf.training_step, with grad f from autograd."""
-    pick = torch.randint(len(points), (s.batch,))
-    x = torch.cat([points[pick], torch.rand(s.batch, 3) * 2 - 1]).requires_grad_(True)
-    query, _ = sp_sdf.noisy_query(x, alpha)
-    f = field(x, query)
-    (grad,) = torch.autograd.grad(f.sum(), x, create_graph=True)
-    terms = sp_sdf.loss_terms(s, f, grad, normals[pick], s.batch)
-    opt.zero_grad(set_to_none=True)
-    sum(terms.values()).backward()
-    torch.nn.utils.clip_grad_norm_(field.parameters(), 1.0)
-    opt.step()
-    return {name: term.item() for name, term in terms.items()}
-
-
-def straightforward_adam(field, s):
-    """The same Adam as sp_sdf.make_optimizer, in PyTorch's plain (not fused) form."""
-    mlp = [p for name, p in field.named_parameters() if not name.startswith("tables.")]
-    return torch.optim.Adam([dict(params=list(field.tables), lr=s.lr_table), dict(params=mlp, lr=s.lr)],
-                            betas=(0.9, 0.99), eps=1e-15)
-
-
-def check_same_step(s, points, normals, alpha):
-    """One step of each from the same weights and batch: same loss, same table update."""
-    torch.manual_seed(0)
-    ours = sp_sdf.SDFField(s)
-    with torch.no_grad():  # geometric init zeroes the encoding's weights: give it a part
-        for layer in ours.hidden:
-            layer.weight.add_(0.01 * torch.randn_like(layer.weight))
-        ours.encoding.table.normal_(0, 0.01)
-    ref = StraightforwardField(ours)
-    results = []
-    for field, step in ((ours, sp_sdf.training_step), (ref, straightforward_step)):
-        opt = torch.optim.SGD(field.parameters(), lr=1.0)  # lr = 1: the step is the clipped gradient
-        before = [p.detach().clone() for p in field.parameters()]
-        torch.manual_seed(1)
-        terms = step(field, opt, points, normals, s, alpha)
-        delta = [b - p.detach() for b, p in zip(before, field.parameters())]
-        results.append((terms, delta))
-    (t1, g1), (t2, g2) = results
-    # our table is one (F, rows) tensor, the other's one (rows, F) tensor per level
-    n = len(ref.tables)
-    g1 = torch.cat([g1[0].flatten()] + [g.flatten() for g in g1[1:]])
-    g2 = torch.cat([torch.cat([g.T for g in g2[:n]], 1).flatten()] + [g.flatten() for g in g2[n:]])
-    assert all(math.isclose(t1[k], t2[k], rel_tol=1e-4) for k in t1), (t1, t2)
-    assert (g1 - g2).abs().max() < 1e-4 * g2.abs().max(), (g1 - g2).abs().max()
-    print(f"same loss and gradient from both implementations (loss {sum(t1.values()):.6g})")
-
-
-def time_steps(step, field, opt, points, normals, s, alpha, n, flush):
-    torch.set_flush_denormal(flush)
+def time_steps(field, opt, points, normals, s, alpha, n):
     t0 = time.perf_counter()
     for _ in range(n):
-        step(field, opt, points, normals, s, alpha)
+        sp_sdf.training_step(field, opt, points, normals, s, alpha)
     return (time.perf_counter() - t0) / n * 1000
 
 
@@ -173,36 +68,29 @@ def alternate(runs, reps, steps):
     return ms
 
 
-def implementation(name, s):
-    """The field, optimiser and training step of sp_sdf ("sp_sdf") or of the
-    straightforward implementation (any other name), from the same initial weights."""
-    torch.manual_seed(0)
-    ours = sp_sdf.SDFField(s)
-    if name == "sp_sdf":
-        return ours, sp_sdf.make_optimizer(ours, s), sp_sdf.training_step
-    field = StraightforwardField(ours)
-    return field, straightforward_adam(field, s), straightforward_step
-
-
-# name: (what bench_training prints, sp_sdf's process settings on?)
-TRAINERS = {"sp_sdf": ("sp_sdf", True),
-            "tuned": ("straightforward", True),
-            "plain": ("  same, plain", False)}
+# name: (what bench_training prints, the field, sp_sdf's process settings on?)
+TRAINERS = {"fast": ("fast (default)", True, True),
+            "plain": ("plain, --no-fast", False, True),
+            "untuned": ("fast, no speed_up_cpu", True, False)}
 
 
 def trainer(conn, name):
-    """Build the implementation `name` of TRAINERS in this process, with its process
-    settings or none, and time its training step whenever the pipe asks for a number
-    of steps (0 ends it). All start from the same weights and draw the same batches."""
-    tuned = TRAINERS[name][1]
+    """Build the field `name` of TRAINERS in this process, with or without sp_sdf's
+    settings of the C runtime, and time its training step whenever the pipe asks for
+    a number of steps (0 ends it). All start from the same weights and draw the same
+    batches."""
+    _, fast, tuned = TRAINERS[name]
     if tuned:
-        sp_sdf.keep_freed_memory()  # as sp_sdf.train() does (time_steps sets the flushing)
-    s = sp_sdf.Settings(noise="exp")
+        sp_sdf.speed_up_cpu()
+    torch.set_flush_denormal(tuned)
+    s = sp_sdf.Settings(noise="exp", fast=fast)
     points, normals, alpha = creature_data(s)
-    field, opt, step = implementation(name, s)
-    torch.manual_seed(1)  # both steps draw their batch in the same order
+    torch.manual_seed(0)
+    field = sp_sdf.make_field(s)
+    opt = sp_sdf.make_optimizer(field, s)
+    torch.manual_seed(1)
     while n := conn.recv():
-        conn.send(time_steps(step, field, opt, points, normals, s, alpha, n, flush=tuned))
+        conn.send(time_steps(field, opt, points, normals, s, alpha, n))
 
 
 def ask(conn, worker):
@@ -217,15 +105,9 @@ def ask(conn, worker):
 
 
 def bench_training(reps=5, steps=3):
-    """sp_sdf's training step against the straightforward one, each in a process of its
-    own (fresh, spawned), alternated. sp_sdf runs as sp_sdf.train() runs it, with its two
-    process settings: subnormal numbers flushed to zero, and the C library told to keep
-    freed memory (keep_freed_memory()). The straightforward step runs once with the same
-    settings ("tuned"), which leaves only the formulation to differ: that ratio is the
-    one the speed goal asks for; and once as written ("plain"), as a script of its own
-    would run."""
+    """The fast field's training step against the plain one's, and against itself
+    without speed_up_cpu(), each in a process of its own (fresh, spawned), alternated."""
     s = sp_sdf.Settings(noise="exp")
-    check_same_step(s, *creature_data(s))
     spawn = multiprocessing.get_context("spawn")
     trainers = []  # (our end of its pipe, its process)
     try:
@@ -245,23 +127,23 @@ def bench_training(reps=5, steps=3):
     med = {name: statistics.median(v) for name, v in ms.items()}
     print(f"training step, batch {s.batch} + {s.batch}, {reps} x {steps} steps each, median:")
     for name, v in ms.items():
-        print(f"  {TRAINERS[name][0]:17s}{med[name]:7.0f} ms/step   (runs: {', '.join(f'{t:.0f}' for t in v)})")
-    print(f"  ratio            {med['tuned'] / med['sp_sdf']:7.1f}x   (against the plain step, without "
-          f"sp_sdf's process settings: {med['plain'] / med['sp_sdf']:.1f}x)")
+        print(f"  {TRAINERS[name][0]:24s}{med[name]:7.0f} ms/step   (runs: {', '.join(f'{t:.0f}' for t in v)})")
+    print(f"  plain / fast             {med['plain'] / med['fast']:7.1f}x; speed_up_cpu() saves "
+          f"{1 - med['fast'] / med['untuned']:.0%} of a step")
 
 
 def compare_settings(changes, reps=5, steps=3):
     """sp_sdf's training step with the default settings and with `changes` to them,
     alternated in this process; returns the median ms/step of each."""
-    sp_sdf.keep_freed_memory()  # as sp_sdf.train() does
+    sp_sdf.speed_up_cpu()  # as sp_sdf.train() does
     default = sp_sdf.Settings(noise="exp")
     points, normals, alpha = creature_data(default)
 
     def run(s):  # a field and optimizer for the settings s, and its timer
         torch.manual_seed(0)
-        field = sp_sdf.SDFField(s)
+        field = sp_sdf.make_field(s)
         opt = sp_sdf.make_optimizer(field, s)
-        return lambda n: time_steps(sp_sdf.training_step, field, opt, points, normals, s, alpha, n, True)
+        return lambda n: time_steps(field, opt, points, normals, s, alpha, n)
 
     ms = alternate({"default": run(default), "changed": run(dataclasses.replace(default, **changes))},
                    reps, steps)
@@ -337,19 +219,20 @@ def bench_metrics(reps=3):
           f"{m['components']} pieces")
 
 
-def step_memory(path, model, rows):
+def step_memory(fast, model, rows):
     """Run in a fresh process: how much a training step of `rows` points (surface and
-    off-surface) adds to the process's peak resident memory, in bytes, for the
-    implementation `path` (sp_sdf or the straightforward one) of the model `model`."""
-    s = sp_sdf.Settings(batch=rows // 2, chunk=rows, **model)
-    torch.set_flush_denormal(True)
-    sp_sdf.keep_freed_memory()
-    field, opt, step = implementation(path, s)
+    off-surface) adds to the process's peak resident memory, in bytes, for the fast
+    or the plain field of the model `model`."""
+    s = sp_sdf.Settings(batch=rows // 2, chunk=rows, fast=fast, **model)
+    sp_sdf.speed_up_cpu()
+    torch.manual_seed(0)
+    field = sp_sdf.make_field(s)
+    opt = sp_sdf.make_optimizer(field, s)
     points, normals, _ = creature_data(s)
     # a tiny step first: Adam's averages and the parameters' gradients now exist
-    step(field, opt, points, normals, dataclasses.replace(s, batch=8, chunk=16), 0.01)
+    sp_sdf.training_step(field, opt, points, normals, dataclasses.replace(s, batch=8, chunk=16), 0.01)
     before = peak_memory()
-    step(field, opt, points, normals, s, 0.01)
+    sp_sdf.training_step(field, opt, points, normals, s, 0.01)
     return peak_memory() - before
 
 
@@ -384,12 +267,12 @@ def bench_memory():
         estimate = (sp_sdf.memory_needed(dataclasses.replace(s, chunk=large))["chunk"]
                     - sp_sdf.memory_needed(dataclasses.replace(s, chunk=small))["chunk"]) / (large - small)
         cells = []
-        for path in ("sp_sdf", "straightforward"):
+        for fast in (True, False):
             grown = []
             for rows in (small, large):
                 with spawn.Pool(1) as pool:
-                    grown.append(pool.apply(step_memory, (path, model, rows)))
-            cells.append(f"{path} {(grown[1] - grown[0]) / (large - small) / 1e3:.1f} kB")
+                    grown.append(pool.apply(step_memory, (fast, model, rows)))
+            cells.append(f"{'fast' if fast else 'plain'} {(grown[1] - grown[0]) / (large - small) / 1e3:.1f} kB")
         print(f"  {label:15s} {', '.join(cells)}; sp_sdf's estimate {estimate / 1e3:.1f} kB")
     with tempfile.TemporaryDirectory() as tmp:
         for label, args in (("default run (python sp_sdf.py)", []),

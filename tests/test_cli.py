@@ -208,7 +208,7 @@ def test_a_real_allocation_that_fails_is_one_error_line(tmp_path, capsys, sphere
 
 
 MEASURE_STEP = ("import sys; sys.path[:0] = [{root!r}, {tests!r}]; import bench; "
-                "print(bench.step_memory('sp_sdf', {{}}, {n}))")  # in a fresh process
+                "print(bench.step_memory(True, {{}}, {n}))")  # in a fresh process
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads Linux's VmHWM")

@@ -18,36 +18,45 @@ def tcnn_hash(i, j, k, table_size):
 
 def test_level_resolutions_reach_the_finest_exactly():
     enc = sp_sdf.HashEncoding(3, levels=16, base_res=16, finest_res=2048)
-    res = enc.res.tolist()
+    res = enc.resolutions
     assert res[0] == 16 and res[-1] == 2048  # floor(16 * b^15) must not round to 2047
     b = math.exp(math.log(2048 / 16) / 15)
     assert all(abs(r - 16 * b ** l) < 1 for l, r in enumerate(res))
 
 
-def random_encoding(**kw):
+def random_encoding(kind=sp_sdf.FastHashEncoding, **kw):
     """A float64 3D encoding with a standard normal table, so that every row counts."""
-    enc = sp_sdf.HashEncoding(3, **{**SMALL, **kw}).double()
+    enc = kind(3, **{**SMALL, **kw}).double()
     with torch.no_grad():
         enc.table.normal_()
     return enc
 
 
 def corner_rows(enc, level, cells):
-    """Table rows of the 8 corners of the given integer cells at one level,
-    obtained through the encoding's own lookup path (points at cell centres)."""
-    res = enc.res[level].item()
+    """Table rows of the 8 corners of the given integer cells at one level, (cells, 8),
+    through each encoding's own lookup: the plain one's vertex_row(), the fast one's
+    corner_index() (for points at the cells' centres)."""
+    res = enc.resolutions[level]
+    if not isinstance(enc, sp_sdf.FastHashEncoding):
+        corners = torch.tensor(list(itertools.product((0, 1), repeat=3)))
+        vertices = (cells[:, None, :] + corners[None]).reshape(-1, 3)
+        return (enc.offsets[level] + enc.vertex_row(vertices, res)).view(-1, 8)
     x = (cells.double() + 0.5) / res * 2 - 1
     p = (x.T + 1) / 2 * enc.res[:, None, None]  # (levels, 3, points)
     return enc.corner_index(p.floor().long())[level].T
 
 
-def test_dense_levels_are_collision_free_and_hashed_levels_match_uint32_hash():
-    enc = sp_sdf.HashEncoding(3, **SMALL)
+ENCODINGS = [sp_sdf.HashEncoding, sp_sdf.FastHashEncoding]
+
+
+@pytest.mark.parametrize("kind", ENCODINGS)
+def test_dense_levels_are_collision_free_and_hashed_levels_match_uint32_hash(kind):
+    enc = kind(3, **SMALL)
     T = enc.table_size
     assert 0 < enc.n_dense < enc.levels  # the config has both kinds
     sizes = []
     for level in range(enc.levels):
-        r = enc.res[level].item()
+        r = enc.resolutions[level]
         cells = torch.tensor(list(itertools.product(range(r), repeat=3)))
         rows = corner_rows(enc, level, cells)  # (cells, 8), corner c = (cx, cy, cz) bits
         offs = torch.tensor(list(itertools.product((0, 1), repeat=3)))
@@ -74,18 +83,19 @@ def test_dense_levels_are_collision_free_and_hashed_levels_match_uint32_hash():
     assert sizes[-1][0] + sizes[-1][1] == enc.table.shape[1]
 
 
-def test_forward_matches_a_per_point_reference_on_hashed_levels():
-    """The vectorised lookup against a plain loop: per point, per level, the 8
+@pytest.mark.parametrize("kind", ENCODINGS)
+def test_forward_matches_a_per_point_reference_on_hashed_levels(kind):
+    """Both encodings against a loop in plain Python: per point, per level, the 8
     corners' rows from the uint32 hash (or the dense index), trilinear weights."""
     torch.manual_seed(0)
-    enc = random_encoding()
+    enc = random_encoding(kind)
     x = torch.rand(30, 3, dtype=torch.float64) * 2 - 1
     x[0] = torch.tensor([1.0, -1.0, 0.25])  # on the box's faces
     T, table = enc.table_size, enc.table.detach()
     want = torch.zeros(30, enc.levels, 2, dtype=torch.float64)
     start = 0
     for level in range(enc.levels):
-        r = enc.res[level].item()
+        r = enc.resolutions[level]
         dense = (r + 1) ** 3 <= T
         for n, point in enumerate(x.tolist()):
             p = [(c + 1) / 2 * r for c in point]
@@ -97,21 +107,22 @@ def test_forward_matches_a_per_point_reference_on_hashed_levels():
                 w = math.prod(f if c else 1 - f for f, c in zip(frac, corner))
                 want[n, level] += w * table[:, start + row]
         start += (r + 1) ** 3 if dense else T
-    # (E, N) columns, feature f of level l in row f * levels + l
-    assert torch.allclose(enc(x).T.reshape(30, 2, enc.levels).transpose(1, 2), want, atol=1e-12)
+    # (N, E), feature f of level l in column f * levels + l
+    assert torch.allclose(enc(x).reshape(30, 2, enc.levels).transpose(1, 2), want, atol=1e-12)
 
 
-def test_a_linear_table_is_reproduced_exactly():
+@pytest.mark.parametrize("kind", ENCODINGS)
+def test_a_linear_table_is_reproduced_exactly(kind):
     """Fill every vertex with a linear function of its position: (tri)linear
     interpolation must give that function back at any point (all levels dense)."""
-    enc = sp_sdf.HashEncoding(3, levels=3, features=2, log2_table=14, base_res=4, finest_res=16).double()
+    enc = kind(3, levels=3, features=2, log2_table=14, base_res=4, finest_res=16).double()
     assert enc.n_dense == enc.levels
     a = torch.tensor([[0.3, -1.2, 0.7], [2.0, 0.5, -0.4]], dtype=torch.float64)  # feature f = a_f . x + b_f
     b = torch.tensor([0.1, -0.3], dtype=torch.float64)
     with torch.no_grad():
         start = 0
         for level in range(enc.levels):
-            r = enc.res[level].item()
+            r = enc.resolutions[level]
             for i, j, k in itertools.product(range(r + 1), repeat=3):
                 pos = torch.tensor([i, j, k], dtype=torch.float64) / r * 2 - 1
                 enc.table[:, start + i + j * (r + 1) + k * (r + 1) ** 2] = a @ pos + b
@@ -119,22 +130,22 @@ def test_a_linear_table_is_reproduced_exactly():
     x = torch.rand(500, 3, dtype=torch.float64) * 2 - 1
     x[0] = 1.0  # the far corner of the box
     x[1] = -1.0
-    got = enc(x).T.reshape(-1, 2, enc.levels).transpose(1, 2)  # (N, levels, features)
+    got = enc(x).reshape(-1, 2, enc.levels).transpose(1, 2)  # (N, levels, features)
     want = (x @ a.T + b)[:, None, :].expand_as(got)
     assert torch.allclose(got, want, atol=1e-12)
 
 
-@pytest.mark.parametrize("smoothstep", [False, True])
-def test_encoding_gradcheck_and_gradgradcheck(smoothstep):
+@pytest.mark.parametrize("kind,smoothstep", [(k, s) for k in ENCODINGS for s in (False, True)])
+def test_encoding_gradcheck_and_gradgradcheck(kind, smoothstep):
     torch.manual_seed(0)
-    enc = random_encoding(smoothstep=smoothstep)
+    enc = random_encoding(kind, smoothstep=smoothstep)
     x = (torch.rand(6, 3, dtype=torch.float64) * 1.8 - 0.9).requires_grad_()
     assert torch.autograd.gradcheck(enc, (x,), eps=1e-7, atol=1e-5)
     assert torch.autograd.gradgradcheck(enc, (x,), eps=1e-7, atol=1e-5)
     # with respect to the table as well (the eikonal loss needs d/dtable of grad_x), on a
     # table small enough for numerical Jacobians: one dense level and one hashed level
-    tiny = sp_sdf.HashEncoding(3, levels=2, features=2, log2_table=6, base_res=2, finest_res=6,
-                               smoothstep=smoothstep).double()
+    tiny = kind(3, levels=2, features=2, log2_table=6, base_res=2, finest_res=6,
+                smoothstep=smoothstep).double()
     assert tiny.n_dense == 1
     with torch.no_grad():
         tiny.table.normal_()
@@ -143,22 +154,24 @@ def test_encoding_gradcheck_and_gradgradcheck(smoothstep):
                                         eps=1e-7, atol=1e-5)
 
 
-def test_encoding_in_2d():
-    enc = sp_sdf.HashEncoding(2, levels=3, features=1, log2_table=12, base_res=4, finest_res=16).double()
+@pytest.mark.parametrize("kind", ENCODINGS)
+def test_encoding_in_2d(kind):
+    enc = kind(2, levels=3, features=1, log2_table=12, base_res=4, finest_res=16).double()
     with torch.no_grad():  # f(vertex) = 2 x - y + 0.5, dense index i + j (r + 1)
         start = 0
         for level in range(3):
-            r = enc.res[level].item()
+            r = enc.resolutions[level]
             for i, j in itertools.product(range(r + 1), repeat=2):
                 enc.table[:, start + i + j * (r + 1)] = 2 * (i / r * 2 - 1) - (j / r * 2 - 1) + 0.5
             start += (r + 1) ** 2
     x = torch.rand(100, 2, dtype=torch.float64) * 2 - 1
-    assert torch.allclose(enc(x), (2 * x[:, 0] - x[:, 1] + 0.5)[None].expand(3, -1), atol=1e-12)
+    assert torch.allclose(enc(x), (2 * x[:, 0] - x[:, 1] + 0.5)[:, None].expand(-1, 3), atol=1e-12)
 
 
-def test_gradient_is_not_zero_on_grid_vertices():
+@pytest.mark.parametrize("kind", ENCODINGS)
+def test_gradient_is_not_zero_on_grid_vertices(kind):
     """floor/ceil corners would give a zero gradient where x * res is an integer."""
-    enc = sp_sdf.HashEncoding(3, levels=1, features=1, log2_table=12, base_res=4, finest_res=4).double()
+    enc = kind(3, levels=1, features=1, log2_table=12, base_res=4, finest_res=4).double()
     with torch.no_grad():
         r = 4
         for i, j, k in itertools.product(range(r + 1), repeat=3):
@@ -168,18 +181,14 @@ def test_gradient_is_not_zero_on_grid_vertices():
     assert torch.allclose(g, torch.tensor([[2.0, 0.0, 0.0]], dtype=torch.float64))
 
 
-def field_and_gradient(field, x, alpha):
-    """f and grad f as the training step asks for them, the noisy query drawn here."""
-    return field(x, sp_sdf.noisy_query(x, alpha) if alpha > 0 else None, gradient=True)
-
-
 def small_settings(**kw):
     return sp_sdf.Settings(**{**SMALL, "hidden": 16, **kw})
 
 
-def perturbed_field(dim=3, scale=0.3, **kw):
+def perturbed_field(dim=3, scale=0.3, fast=True, **kw):
     """A small float64 field away from its initialisation, so that every path matters."""
-    field = sp_sdf.SDFField(small_settings(**kw), dim=dim).double()
+    torch.manual_seed(0)
+    field = sp_sdf.make_field(small_settings(fast=fast, **kw), dim=dim).double()
     with torch.no_grad():  # geometric init zeroes the encoding's weights: undo that
         field.encoding.table.normal_()
         for p in field.parameters():
@@ -187,43 +196,42 @@ def perturbed_field(dim=3, scale=0.3, **kw):
     return field
 
 
+@pytest.mark.parametrize("fast", [False, True])
 @pytest.mark.parametrize("activation,skip", [("softplus", 0), ("softplus", 2), ("relu", 0)])
-def test_field_gradcheck_and_gradgradcheck(activation, skip):
-    torch.manual_seed(0)
-    field = perturbed_field(scale=0.1, activation=activation, layers=2, skip=skip)
+def test_field_gradcheck_and_gradgradcheck(activation, skip, fast):
+    field = perturbed_field(scale=0.1, activation=activation, layers=2, skip=skip, fast=fast)
     x = (torch.rand(5, 3, dtype=torch.float64) * 1.8 - 0.9).requires_grad_()
     assert torch.autograd.gradcheck(field, (x,), eps=1e-7, atol=1e-5)
     if activation == "softplus":  # ReLU's second derivative is zero almost everywhere: still fine,
         assert torch.autograd.gradgradcheck(field, (x,), eps=1e-7, atol=1e-5)  # but kinks break FD
 
 
-def test_sp_gradient_is_taken_at_the_clean_point_through_the_encoding():
-    """With SP, f(x) = MLP(x, enc(x + delta)): grad f must include the encoding's path.
-    Same delta for every evaluation (same seed), compared with central differences."""
-    torch.manual_seed(0)
-    field = perturbed_field()
+@pytest.mark.parametrize("fast", [False, True])
+def test_sp_gradient_is_taken_at_the_clean_point_through_the_encoding(fast):
+    """With SP, f(x) = MLP(x, enc(x + noise)): grad f must include the encoding's path,
+    and the mirror's slope where x + noise left the box. Central differences of f with
+    the same noise."""
+    field = perturbed_field(fast=fast)
     x = torch.rand(4, 3, dtype=torch.float64) * 1.6 - 0.8
-    x[0] = torch.tensor([0.99, 0.0, -0.99])  # its noisy copy is likely reflected at a wall
-    alpha = 0.01
-
-    def f_with_noise(points, seed=1):
-        torch.manual_seed(seed)
-        return field(points, sp_sdf.noisy_query(points, alpha))
-
-    torch.manual_seed(1)
-    f, g = field_and_gradient(field, x.clone(), alpha)
-    assert torch.allclose(f, f_with_noise(x))
+    x[0] = torch.tensor([0.99, 0.0, -0.99])
+    noise = sp_sdf.sp_noise(x, 0.01)
+    noise[0] = torch.tensor([0.05, 0.013, -0.05])  # its query is mirrored at two walls
+    f, g = field.sdf_and_grad(x, noise)
+    assert torch.allclose(f, field(x, noise))
     eps = 1e-6
     for k in range(3):
         e = torch.zeros(3, dtype=torch.float64)
         e[k] = eps
-        fd = (f_with_noise(x + e) - f_with_noise(x - e)) / (2 * eps)
+        fd = (field(x + e, noise) - field(x - e, noise)) / (2 * eps)
         assert torch.allclose(g[:, k], fd.detach(), atol=1e-5)
     # and the encoding's part is not negligible: without it the gradient differs
-    torch.manual_seed(1)
-    noisy = sp_sdf.noisy_query(x, alpha)
     xx = x.clone().requires_grad_()
-    (g_mlp_only,) = torch.autograd.grad(field(xx, noisy).sum(), xx)
+    q = sp_sdf.reflect_into_box(x + noise)[0]  # a constant: the MLP's path only
+    mlp_only = torch.cat([xx, field.encoding(q)], 1)
+    h = mlp_only
+    for layer in field.hidden:
+        h = field.act(layer(h))
+    (g_mlp_only,) = torch.autograd.grad(field.out(h).sum(), xx)
     assert (g_mlp_only - g).abs().max() > 0.1
 
 
@@ -267,10 +275,10 @@ def test_encoding_jacobian_matches_autograd(smoothstep):
     enc = random_encoding(smoothstep=smoothstep)
     x = torch.rand(12, 3, dtype=torch.float64) * 2.4 - 1.2  # some outside the box: clamped, slope 0
     x[0] = torch.tensor([1.0, -1.0, 0.5])  # on the box's faces and on grid vertices
-    features, jac = enc(x, jacobian=True)
-    full = torch.autograd.functional.jacobian(enc, x)  # (E, N, N, 3): each point's block
+    features, jac = enc.columns(x, jacobian=True)
+    full = torch.autograd.functional.jacobian(enc.columns, x)  # (E, N, N, 3): each point's block
     want = torch.stack([full[:, n, n, :] for n in range(len(x))], 1).permute(2, 0, 1)
-    assert torch.allclose(features, enc(x)) and jac.shape == (3, enc.out_dim, 12)
+    assert torch.allclose(features, enc(x).T) and jac.shape == (3, enc.out_dim, 12)
     assert torch.allclose(jac, want, atol=1e-10)
     assert (jac[:, :, (x.abs() > 1).any(1)] == 0).any() and jac.abs().max() > 1
 
@@ -282,78 +290,53 @@ def test_table_gradient_written_out_matches_autograd(dim, smoothstep):
     autograd), must find the same for any gradients arriving at features and Jacobian."""
     torch.manual_seed(0)
     log2_table = {1: 5, 2: 8, 3: 9}[dim]  # dense and hashed levels in every dimension
-    enc = sp_sdf.HashEncoding(dim, levels=5, features=3, log2_table=log2_table, base_res=2, finest_res=40,
-                              smoothstep=smoothstep).double()
+    enc = sp_sdf.FastHashEncoding(dim, levels=5, features=3, log2_table=log2_table, base_res=2,
+                                  finest_res=40, smoothstep=smoothstep).double()
     assert 0 < enc.n_dense < enc.levels
     with torch.no_grad():
         enc.table.normal_()
     x = torch.rand(64, dim, dtype=torch.float64) * 2.2 - 1.1  # some clamped at the walls
-    features, jac = enc(x, jacobian=True)
+    features, jac = enc.columns(x, jacobian=True)
     assert features.grad_fn.name() == "InterpolateBackward"  # the written-out path
     g_features, g_jac = torch.randn_like(features), torch.randn_like(jac)
     (ours,) = torch.autograd.grad((features * g_features).sum() + (jac * g_jac).sum(), enc.table)
-    features, jac = enc(x.clone().requires_grad_(), jacobian=True)
+    features, jac = enc.columns(x.clone().requires_grad_(), jacobian=True)
     assert features.grad_fn.name() != "InterpolateBackward"
     (want,) = torch.autograd.grad((features * g_features).sum() + (jac * g_jac).sum(), enc.table)
     assert want.abs().max() > 1 and torch.allclose(ours, want, atol=1e-12)
 
 
-@pytest.mark.parametrize("dim", [1, 2])
-def test_field_gradient_matches_autograd_on_a_line_and_in_the_plane(dim):
-    """playground2d.py fits 1D and 2D fields with the same code."""
-    torch.manual_seed(0)
-    field = perturbed_field(dim=dim, layers=2)
-    x = torch.rand(30, dim, dtype=torch.float64) * 1.9 - 0.95
-    torch.manual_seed(1)
-    f, grad = field_and_gradient(field, x, 0.2)
-    f_want, grad_want = autograd_gradient(field, x, 0.2, seed=1)
-    assert grad.shape == (30, dim) and torch.allclose(f, f_want, atol=1e-12)
-    assert torch.allclose(grad, grad_want, atol=1e-7)
+def both_fields(dim=3, **kw):
+    """The plain and the fast field with the same parameters, away from their start."""
+    plain, fast = perturbed_field(dim, fast=False, **kw), perturbed_field(dim, fast=True, **kw)
+    assert type(plain) is sp_sdf.SDFField and type(fast) is sp_sdf.FastSDFField
+    for a, b in zip(plain.state_dict().values(), fast.state_dict().values()):
+        assert torch.equal(a, b)
+    return plain, fast
 
 
-def autograd_gradient(field, x, alpha, seed, create_graph=False):
-    """f and grad f the plain way: the field's forward pass, then autograd; the noisy
-    query is made from the x that autograd tracks, so the mirror's slope is included."""
-    torch.manual_seed(seed)
-    x = x.clone().requires_grad_()
-    query = sp_sdf.noisy_query(x, alpha)[0] if alpha > 0 else x
-    f = field(x, (query, None))
-    (grad,) = torch.autograd.grad(f.sum(), x, create_graph=create_graph)
-    return f, grad
-
-
-@pytest.mark.parametrize("activation,skip,smoothstep,alpha", [
-    ("softplus", 0, False, 0.0), ("softplus", 0, False, 0.3), ("softplus", 2, True, 0.3),
-    ("relu", 0, False, 0.3), ("relu", 3, False, 0.0)])
-def test_field_gradient_matches_autograd(activation, skip, smoothstep, alpha):
-    """grad f from the chain rule written out (the MLP's backward pass by hand and the
-    encoding's Jacobian) against autograd; alpha = 0.3 mirrors many noisy queries."""
-    torch.manual_seed(0)
-    field = perturbed_field(activation=activation, layers=3, skip=skip, smoothstep=smoothstep)
-    x = torch.rand(40, 3, dtype=torch.float64) * 1.9 - 0.95
-    torch.manual_seed(1)
-    f, grad = field_and_gradient(field, x, alpha)
-    f_want, grad_want = autograd_gradient(field, x, alpha, seed=1)
-    assert torch.allclose(f, f_want, atol=1e-12)
-    # 1e-7: Softplus's slope is the logistic function here, and 1 in PyTorch past beta z = 20
-    assert torch.allclose(grad, grad_want, atol=1e-7)
-    assert grad.abs().max() > 1  # a real test: the perturbed field is far from flat
-
-
-@pytest.mark.parametrize("alpha", [0.0, 0.3])
-def test_loss_gradient_matches_double_backward(alpha):
-    """What training uses: d loss / d parameters through grad f, against autograd's
-    create_graph=True double backward of the plain forward pass."""
-    torch.manual_seed(0)
-    field = perturbed_field(layers=3, skip=2)
+@pytest.mark.parametrize("dim,activation,skip,smoothstep,alpha", [
+    (3, "softplus", 0, False, 0.0), (3, "softplus", 0, False, 0.3), (3, "softplus", 2, True, 0.3),
+    (3, "relu", 0, False, 0.3), (3, "relu", 3, False, 0.0), (2, "softplus", 0, False, 0.2),
+    (1, "softplus", 0, False, 0.2)])
+def test_fast_field_computes_what_the_plain_one_does(dim, activation, skip, smoothstep, alpha):
+    """FastSDFField (written-out gradients, one gather, Interpolate) against SDFField
+    (a loop over levels, nn.Linear, autograd with create_graph): the same f, grad f,
+    loss (6) and gradient of the loss with respect to every parameter. alpha = 0.3
+    mirrors many noisy queries at the walls."""
+    plain, fast = both_fields(dim, activation=activation, layers=3, skip=skip, smoothstep=smoothstep)
     s = sp_sdf.Settings()
-    x = torch.rand(30, 3, dtype=torch.float64) * 1.9 - 0.95
-    normals = torch.nn.functional.normalize(torch.randn(15, 3, dtype=torch.float64), dim=1)
-    params = list(field.parameters())
-    torch.manual_seed(1)
-    ours = sum(sp_sdf.loss_terms(s, *field_and_gradient(field, x, alpha), normals, 15).values())
-    want = sum(sp_sdf.loss_terms(s, *autograd_gradient(field, x, alpha, 1, create_graph=True),
-                                 normals, 15).values())
-    assert ours.item() == pytest.approx(want.item(), rel=1e-9)
-    for a, b in zip(torch.autograd.grad(ours, params), torch.autograd.grad(want, params)):
+    x = torch.rand(40, dim, dtype=torch.float64) * 1.9 - 0.95
+    normals = torch.nn.functional.normalize(torch.randn(20, dim, dtype=torch.float64), dim=1)
+    noise = sp_sdf.sp_noise(x, alpha) if alpha > 0 else None
+    (f_plain, grad_plain), (f_fast, grad_fast) = plain.sdf_and_grad(x, noise), fast.sdf_and_grad(x, noise)
+    assert torch.allclose(f_fast, f_plain, atol=1e-12) and torch.allclose(fast(x, noise), f_plain, atol=1e-12)
+    # 1e-7: Softplus's slope is the logistic function here, and 1 in PyTorch past beta z = 20
+    assert torch.allclose(grad_fast, grad_plain, atol=1e-7)
+    assert grad_plain.abs().max() > 1  # a real test: the perturbed field is far from flat
+    loss_plain = sum(sp_sdf.loss_terms(s, f_plain, grad_plain, normals, 20).values())
+    loss_fast = sum(sp_sdf.loss_terms(s, f_fast, grad_fast, normals, 20).values())
+    assert loss_fast.item() == pytest.approx(loss_plain.item(), rel=1e-9)
+    for a, b in zip(torch.autograd.grad(loss_fast, list(fast.parameters())),
+                    torch.autograd.grad(loss_plain, list(plain.parameters()))):
         assert torch.allclose(a, b, rtol=1e-6, atol=1e-7 * b.abs().max())

@@ -211,11 +211,11 @@ def test_reflection_keeps_noisy_points_in_the_box():
     assert torch.allclose(sp_sdf.reflect_into_box(x)[0], want, atol=1e-5)
     torch.manual_seed(0)
     pts = torch.rand(20000, 3) * 2 - 1
-    noisy, _ = sp_sdf.noisy_query(pts, 0.5)  # std 0.95: many points leave the box
+    noisy, _ = sp_sdf.reflect_into_box(pts + sp_sdf.sp_noise(pts, 0.5))  # std 0.95: many leave the box
     assert noisy.min() >= -1 and noisy.max() <= 1
     # the noise has the requested standard deviation where no reflection happened
     inner = (pts.abs() < 0.2).all(1)
-    small = sp_sdf.noisy_query(pts[inner], 0.02)[0] - pts[inner]
+    small = sp_sdf.reflect_into_box(pts[inner] + sp_sdf.sp_noise(pts[inner], 0.02))[0] - pts[inner]
     assert small.std().item() == pytest.approx(0.02 * 1.9, rel=0.05)
 
 
@@ -227,30 +227,6 @@ def test_reflection_slope_is_the_derivative_of_the_fold():
     fd = (sp_sdf.reflect_into_box(x + eps)[0] - sp_sdf.reflect_into_box(x - eps)[0]) / (2 * eps)
     assert torch.allclose(slope, fd, atol=1e-6)
     assert (slope == -1).any() and (slope == 1).any()
-
-
-@pytest.mark.parametrize("scale", [10.0, 1e-3])
-def test_clip_gradient_matches_torch_above_and_below_the_limit(scale):
-    """clip_gradient() against torch.nn.utils.clip_grad_norm_ and against the length
-    computed in float64: one length for all parameters together, scaled to max_norm only
-    when longer. One gradient is a transposed view, which must be scaled in place too."""
-    torch.manual_seed(0)
-    ours = [torch.nn.Parameter(torch.randn(n)) for n in ((3, 5), (7,), (2, 5000), (4, 6))]
-    for p in ours:
-        p.grad = torch.randn(p.shape[::-1]).T if p.dim() == 2 and p.shape[0] == 4 else torch.randn_like(p)
-        p.grad.mul_(scale)
-    assert not ours[-1].grad.is_contiguous()
-    theirs = [torch.nn.Parameter(p.detach().clone()) for p in ours]
-    for q, p in zip(theirs, ours):
-        q.grad = p.grad.clone()
-    before = math.sqrt(sum((p.grad.double() ** 2).sum().item() for p in ours))
-    sp_sdf.clip_gradient(ours, 2.0)
-    torch.nn.utils.clip_grad_norm_(theirs, 2.0)
-    after = math.sqrt(sum((p.grad.double() ** 2).sum().item() for p in ours))
-    assert (before > 2.0) == (scale > 1)
-    assert math.isclose(after, min(before, 2.0), rel_tol=1e-5)
-    for p, q in zip(ours, theirs):
-        assert torch.allclose(p.grad, q.grad, rtol=1e-5, atol=0)
 
 
 class RecordingOptimizer:
@@ -275,7 +251,7 @@ def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
     s = sp_sdf.Settings(loss=loss, levels=4, log2_table=10, base_res=4, finest_res=40, hidden=16,
                         batch=40, chunk=13)  # one of the 7 chunks straddles the surface/off-surface split
     torch.manual_seed(0)
-    field = sp_sdf.SDFField(s)
+    field = sp_sdf.make_field(s)
     with torch.no_grad():
         field.encoding.table.normal_()
     cloud = torch.nn.functional.normalize(torch.randn(100, 3), dim=1) * R
@@ -290,8 +266,7 @@ def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
     assert (importance is None) == (loss == "siren")
     x = torch.cat([cloud[pick], off_points])
     noise = alpha * sp_sdf.DIAGONAL * torch.randn_like(x)
-    q, dq = sp_sdf.reflect_into_box(x + noise)
-    f, grad = field(x, (q, dq) if alpha > 0 else None, gradient=True)
+    f, grad = field.sdf_and_grad(x, noise if alpha > 0 else None)
     on, off = slice(0, s.batch), slice(s.batch, None)
     want = dict(surface=s.w_surface * f[on].abs().mean(),
                 normal=s.w_normal * (1 - torch.nn.functional.cosine_similarity(grad[on], normals[pick])).mean(),
