@@ -273,16 +273,17 @@ def zigzag(x):
     return np.abs(np.abs(x) - 0.5) - 0.5
 
 
-def fit_line(s, seeds):
-    """f on LINE_X for S = {-1, +1}, from several random starts (no geometric
-    initialisation, which would start at the answer), in the units of x."""
+def fit_line(s, seeds, sphere_start=False):
+    """f on LINE_X for S = {-1, +1}, from several random starts, in the units of x. The
+    hidden layers start as PyTorch initialises them; with sphere_start the field starts
+    as sp_sdf's does, the SDF of a small sphere, here |x| - 2 init_radius."""
     cloud = sp_sdf.PointCloud(np.array([[-0.5], [0.5]], np.float32), np.array([[-1.0], [1.0]], np.float32),
                               np.zeros(1), 2.0)
     curves = []
     for seed in seeds:
         torch.manual_seed(seed)
         field = sp_sdf.make_field(s, dim=1)
-        for layer in [*field.hidden, field.out]:
+        for layer in [] if sphere_start else [*field.hidden, field.out]:
             layer.reset_parameters()  # PyTorch's random initialisation
         field = sp_sdf.train(cloud, dataclasses.replace(s, seed=seed), progress=False, field=field)[0]
         with torch.no_grad():
@@ -292,27 +293,35 @@ def fit_line(s, seeds):
 
 def experiment_nonunique(args, out):
     plt = sp_sdf.pyplot()
-    names = ["surface + eikonal", "+ off-surface (5)", "+ heat (9), HotSpot"]
-    variants = {name: LOSS_VARIANTS[name] for name in names}
-    fig, axes = plt.subplots(1, 1 + len(variants), figsize=(15, 3.6), dpi=100, sharey=True)
+    # (loss weights and SP, start from the sphere?) of each panel
+    off = LOSS_VARIANTS["+ off-surface (5)"]
+    variants = {"surface + eikonal": ({**LOSS_VARIANTS["surface + eikonal"], "noise": "none"}, False),
+                "+ off-surface (5)": ({**off, "noise": "none"}, False),
+                "+ off-surface, SP (exp)": ({**off, "noise": "exp"}, False),
+                "+ SP, from sp_sdf's sphere": ({**off, "noise": "exp"}, True),
+                "+ heat (9), HotSpot": (LOSS_VARIANTS["+ heat (9), HotSpot"], False)}
+    fig, axes = plt.subplots(1, 1 + len(variants), figsize=(20, 3.9), dpi=100, sharey=True)
     x, sdf = LINE_X, np.abs(LINE_X) - 1
     axes[0].plot(x, sdf, color="black", lw=2, label="signed distance |x| - 1")
     axes[0].plot(x, zigzag(x), color="tab:orange", lw=1.5, ls="--", label="also |f'| = 1, f(+-1) = 0")
     axes[0].set_title("two solutions of the eikonal equation", fontsize=9)
     axes[0].legend(fontsize=8, loc="upper center")
     rows = []
-    for ax, (name, weights) in zip(axes[1:], variants.items()):
-        s = sp_sdf.Settings(**{**LINE, **weights, "noise": "none", "iters": args.iters or LINE["iters"]})
-        curves = fit_line(s, range(args.seed, args.seed + 5))
+    for ax, (name, (weights, sphere_start)) in zip(axes[1:], variants.items()):
+        s = sp_sdf.Settings(**{**LINE, **weights, "iters": args.iters or LINE["iters"]})
+        curves = fit_line(s, range(args.seed, args.seed + 5), sphere_start)
         ax.plot(x, sdf, color="black", lw=2, alpha=0.3)
         for k, curve in enumerate(curves):
             ax.plot(x, curve, lw=1, label=f"seed {args.seed + k}")
         inside = np.abs(x) < 1
         errors = [np.abs(c - sdf)[inside].max() for c in curves]
-        ax.set_title(f"{name}: 5 seeds\nworst |f - sdf| inside: {max(errors):.2f}", fontsize=9)
+        away = np.abs(np.abs(x) - 1) > 0.05  # the sign away from S: no false zero crossing
+        right_sign = sum((np.sign(c) == np.sign(sdf))[away].all() for c in curves)
+        ax.set_title(f"{name}\n5 seeds, {right_sign} with the right sign everywhere\n"
+                     f"worst |f - sdf| inside S: {max(errors):.2f}", fontsize=9)
         rows.append(dict(experiment="nonunique", shape="S = {-1, 1}", variant=name,
                          error_box=float(np.mean([np.abs(c - sdf).mean() for c in curves])),
-                         fits_within_0_1=sum(e < 0.1 for e in errors)))
+                         fits_within_0_1=sum(e < 0.1 for e in errors), right_sign=int(right_sign)))
     axes[1].legend(fontsize=7, loc="upper center")
     for ax in axes:
         ax.axhline(0, color="0.6", lw=0.6)
@@ -426,7 +435,7 @@ EXPERIMENTS = {"nonunique": experiment_nonunique, "losses": experiment_losses, "
 
 def metrics_table(rows):
     columns = ["experiment", "shape", "variant", "iou", "chamfer", "hausdorff", "error_near",
-               "error_box", "fits_within_0_1"]
+               "error_box", "fits_within_0_1", "right_sign"]
     used = [c for c in columns if any(c in r for r in rows)]
     cell = lambda v: "" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v)
     lines = ["| " + " | ".join(used) + " |", "|" + "---|" * len(used)]

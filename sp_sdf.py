@@ -69,67 +69,50 @@ def knob(default, help, choices=None, ge=None, gt=None, le=None):
 class Settings:
     # training
     iters: int = knob(500, "training steps (the report: 500)", ge=1)
-    batch: int = knob(10_000, "surface points per step; as many off-surface points are drawn "
-                              "uniformly in [-1,1]^3 (the report: 250,000 on a GPU)", ge=1)
-    chunk: int = knob(2 ** 15, "points (surface and off-surface) evaluated at once in a step: "
-                               "memory grows with this, and only 200 bytes a point with --batch", ge=1)
+    batch: int = knob(10_000, "surface points per step, as many off-surface ones (the report: 250k)", ge=1)
+    chunk: int = knob(2 ** 15, "points evaluated at once: memory grows with this, not with --batch", ge=1)
     # chosen on the creature; the official code's 1e-4 suits its 8000 steps of 250k points
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
     lr_table: float = knob(3e-3, "Adam learning rate of the hash table: each entry sees few "
                                  "points per step, so it takes larger steps than the MLP", gt=0)
-    seed: int = knob(0, "random seed: the same seed repeats a run on the same machine",
-                     ge=0, le=2 ** 32 - 1)
-    device: str = knob("auto", "where to train: auto picks cuda, then mps, then cpu",
-                       choices=("auto", "cpu", "cuda", "mps"))
+    seed: int = knob(0, "random seed: the same seed repeats a run on the same machine", ge=0, le=2 ** 32 - 1)
+    device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
     # losses (6) and (10)
     loss: str = knob("siren", "siren: surface + normal + eikonal + off-surface, eq. (6); "
                               "hotspot: surface + eikonal + heat, eq. (10), needs no normals",
                      choices=("siren", "hotspot"))
     w_surface: float | None = knob(None, "weight of the surface loss (2) [siren 3e3, hotspot 350]", ge=0)
     w_normal: float | None = knob(None, "weight of the normal loss (3) [siren 1e2, hotspot 0]", ge=0)
-    w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at the start [siren 5, "
-                                         "hotspot 3; the official code: 1]", ge=0)
+    w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first [siren 5, hotspot 3]", ge=0)
     w_offsurface: float | None = knob(None, "weight of the off-surface loss (5) [siren 1e2, hotspot 0]", ge=0)
-    w_heat: float | None = knob(None, "weight of the heat loss (9) at the start [siren 0, hotspot "
-                                      "40: the official code's 20 on its sum, see LOSS_PRESETS]", ge=0)
+    w_heat: float | None = knob(None, "weight of the heat loss (9) at first [siren 0, hotspot 40]", ge=0)
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
-    heat_lambda: float | None = knob(None, "lambda of the heat loss (9), exp(-2 lambda |f|), at the "
-                                           "start [hotspot 3, siren 15]", gt=0)
+    heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, hotspot 3]", gt=0)
     # HotSpot's schedules (its configs/hotspot_nie.toml, ours too): a value is held for the
     # first `hold` of training, then moves linearly to `ramp` times itself at the end. A
     # small lambda at first makes the heat long-ranged, so it clears false surfaces far
     # from the data; the growing lambda then sharpens it towards the distance (14)-(15).
-    eikonal_ramp: float | None = knob(None, "the eikonal weight ends at this times its start "
-                                            "[hotspot 10, siren 1]", gt=0)
-    eikonal_hold: float | None = knob(None, "... after holding it this fraction of training "
-                                            "[hotspot 0.2, siren 1]", ge=0, le=1)
-    heat_ramp: float | None = knob(None, "the heat weight ends at this times its start "
-                                         "[hotspot 0.1, siren 1]", gt=0)
-    heat_hold: float | None = knob(None, "... after holding it this fraction of training "
-                                         "[hotspot 0.8, siren 1]", ge=0, le=1)
-    lambda_ramp: float | None = knob(None, "lambda ends at this times its start "
-                                           "[hotspot 10, siren 1]", gt=0)
-    lambda_hold: float | None = knob(None, "... after holding it this fraction of training "
-                                           "[hotspot 0.2, siren 1]", ge=0, le=1)
+    eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [hotspot 10]", gt=0)
+    eikonal_hold: float | None = knob(None, "... held for this part of training [hotspot 0.2]", ge=0, le=1)
+    heat_ramp: float | None = knob(None, "heat weight at the end / at first [hotspot 0.1]", gt=0)
+    heat_hold: float | None = knob(None, "... held for this part of training [hotspot 0.8]", ge=0, le=1)
+    lambda_ramp: float | None = knob(None, "lambda at the end / at first [hotspot 10]", gt=0)
+    lambda_hold: float | None = knob(None, "... held for this part of training [hotspot 0.2]", ge=0, le=1)
     # HotSpot's off-surface samples (the official code's too): half of them from a Gaussian
     # at the origin, where the shape is, each weighted by uniform density / sampling
     # density so that the heat term still estimates its integral over the box.
-    off_gaussian: float | None = knob(None, "fraction of the off-surface points drawn from "
-                                            "N(0, off_sigma^2 I) in the box, the rest uniform "
-                                            "[hotspot 0.5, siren 0]", ge=0, le=1)
-    off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis (the official "
-                                   "code's 0.354 of its own units)", gt=0, le=2)
-    importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density "
-                                  "(--no-importance: a plain mean, which counts the middle more)")
+    off_gaussian: float | None = knob(None, "fraction of the off-surface points from N(0, off_sigma^2 I), "
+                                            "the rest uniform [siren 0, hotspot 0.5]", ge=0, le=1)
+    off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis", gt=0, le=2)
+    importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density")
     # stochastic preconditioning
-    noise: str | None = knob(None, "SP schedule of alpha: none, exp (decay), constant, sine "
-                                   "[siren exp, hotspot none]", choices=("none", "exp", "constant", "sine"))
-    alpha: float | None = knob(None, "SP noise standard deviation at the start, as a fraction of "
-                                     "the bounding-box diagonal [exp 0.2, constant 0.02, sine 0.4]", ge=0)
-    sp_frac: float | None = knob(None, "fraction of training with SP noise, after which alpha is "
-                                       "exactly 0 [exp 0.5, constant 1/3, sine 0.5]", ge=0, le=1)
-    exp_floor: float = knob(0.01, "exp: alpha decays to this fraction of its start over the SP phase",
-                            gt=0, le=1)
+    noise: str | None = knob(None, "SP schedule of alpha [siren exp, hotspot none]",
+                             choices=("none", "exp", "constant", "sine"))
+    alpha: float | None = knob(None, "SP noise standard deviation at the start, a fraction of the diagonal "
+                                     "[exp 0.2, constant 0.02, sine 0.4]", ge=0)
+    sp_frac: float | None = knob(None, "fraction of training with SP noise, after which alpha is 0 "
+                                       "[exp 0.5, constant 1/3, sine 0.5]", ge=0, le=1)
+    exp_floor: float = knob(0.01, "exp: alpha decays to this fraction of its start", gt=0, le=1)
     sine_cycles: float = knob(5.0, "sine: number of oscillations N_osc during the SP phase", ge=0)
     alpha_final: float = knob(0.0, "sine: alpha_final of the report's formula (diagonal fraction)", ge=0)
     # the field
@@ -137,33 +120,28 @@ class Settings:
     features: int = knob(2, "features per level", ge=1)
     # 2^16 rows, not the official code's 2^19 (--preset paper): in 500 steps of 10k points
     # the larger table fits no better, and the smaller one stays in the CPU's caches
-    log2_table: int = knob(16, "log2 of the hash-table entries per level (the official code: 19)",
-                           ge=4, le=24)
+    log2_table: int = knob(16, "log2 of the hash-table rows per level (the official code: 19)", ge=4, le=24)
     base_res: int = knob(16, "grid resolution of the coarsest level", ge=1)
     finest_res: int = knob(2048, "grid resolution of the finest level", ge=1, le=2 ** 16)
     smoothstep: bool = knob(False, "interpolate with smoothstep t^2(3-2t), which makes grad f continuous")
-    fast: bool = knob(True, "compute the field with FastSDFField, the same numbers as the plain "
-                            "SDFField (--no-fast: nn.Linear layers and autograd)")
+    fast: bool = knob(True, "FastSDFField; --no-fast: the plain SDFField, the same computation, slower")
     hidden: int = knob(64, "MLP width", ge=1)
     layers: int = knob(2, "MLP hidden layers", ge=1)
     skip: int = knob(0, "hidden layer that gets the input again (0: none; the paper preset: 4)", ge=0)
-    activation: str = knob("softplus", "softplus (beta=100) or relu, eqs. (7)-(8)",
-                           choices=("softplus", "relu"))
+    activation: str = knob("softplus", "softplus (beta 100) or relu, (7)-(8)", choices=("softplus", "relu"))
+    weight_norm: bool = knob(False, "weight normalisation, W = g V / |V|, of every layer (the official code)")
     # 0.1 as the official code (its geoinit_bias): the smaller the untrained field's inside,
     # the less empty space starts inside and has to be emptied.
-    init_radius: float = knob(0.1, "geometric initialisation: the untrained field is the SDF of "
-                                   "a sphere of this radius", gt=0)
+    init_radius: float = knob(0.1, "the untrained field is the SDF of a sphere of this radius", gt=0)
     # data and output
-    input_noise: float = knob(0.0, "Gaussian noise added to the input points, as a fraction of "
-                                   "the diagonal (the report's noisy bunny: 0.01)", ge=0)
+    input_noise: float = knob(0.0, "Gaussian noise added to the input, a fraction of the diagonal", ge=0)
     mesh_points: int = knob(250_000, "points sampled from a mesh input", ge=1)
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
-    lipschitz: float = knob(2.0, "meshing computes f point by point only where the surface can be "
-                                 "if |grad f| <= this (0: at every grid point)", ge=0)
-    up: str = knob("auto", "the previews' up axis; auto: y for a mesh input (the OBJ convention "
-                           "of most scans), z for an .xyz (as in shapes/)", choices=("auto", "x", "y", "z"))
-    samples: int = knob(100_000, "points sampled for each metric (Chamfer, Hausdorff, IoU)", ge=1,
-                        le=10_000_000)
+    lipschitz: float = knob(2.0, "meshing computes f point by point only where the surface can be if "
+                                 "|grad f| <= this (0: at every grid point)", ge=0)
+    up: str = knob("auto", "the previews' up axis; auto: y for an .obj (the OBJ convention), else z",
+                   choices=("auto", "x", "y", "z"))
+    samples: int = knob(100_000, "points sampled for each metric", ge=1, le=10_000_000)
 
     def __post_init__(self):
         for chooser, presets in (("loss", LOSS_PRESETS), ("noise", SCHEDULE_PRESETS)):
@@ -183,13 +161,10 @@ class Settings:
 
 
 # The report's weights for (6); for (10) the official HotSpot code's (configs/hotspot_nie.toml)
-# but two. The heat weight: that code adds up loss / pdf over its samples, with each sample's
-# own component's pdf (uniform or Gaussian), which makes two estimates of the integral (9)
-# added together: its 20 is our 40 (at a sixteenth of that the cage's hollow fills). The
-# eikonal weight starts at 3, not 1: in our 500 steps the inside spreads from the small
-# initial sphere along the eikonal term, and with 1 it does not reach the bracket's far
-# corners, which break into fragments. No SP: with it the cage's hollow fills (tutorial,
-# section 8.3).
+# but two. Heat 40: that code sums two estimates of the integral (9) (each sample over its own
+# component's pdf), so its 20 is our 40. Eikonal 3, not 1: in 500 steps the inside spreads
+# from the small initial sphere along the eikonal term, and with 1 the bracket's far corners
+# break off. No SP: with it the cage's hollow fills (tutorial, section 8.3).
 LOSS_PRESETS = {
     "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0,
                   heat_lambda=15.0, eikonal_ramp=1.0, eikonal_hold=1.0, heat_ramp=1.0, heat_hold=1.0,
@@ -198,22 +173,20 @@ LOSS_PRESETS = {
                     heat_lambda=3.0, eikonal_ramp=10.0, eikonal_hold=0.2, heat_ramp=0.1, heat_hold=0.8,
                     lambda_ramp=10.0, lambda_hold=0.2, off_gaussian=0.5, noise="none"),
 }
-# SP schedules. exp: 20 % of the diagonal decayed over the first half, not the report's 2 %
-# over a third: at our 500 steps of 10k points, 2 % lets the hash grid fit the data locally
-# at once and keep the untrained sphere's inside as a false surface; at 20 % the MLP on the
-# clean x fits the coarse shape first (tutorial, section 6). constant keeps the report's
-# values; sine is the report's (alpha_init 0.4, T = half of training).
+# SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a
+# third: in 500 steps of 10k points, at 2 % the hash grid fits the data locally at once and
+# keeps the untrained sphere's inside as a false surface; at 20 % the MLP fits the coarse
+# shape first (tutorial, section 6). constant and sine keep the report's values.
 SCHEDULE_PRESETS = {
     "none": dict(alpha=0.0, sp_frac=0.0),
     "exp": dict(alpha=0.2, sp_frac=0.5),
     "constant": dict(alpha=0.02, sp_frac=1 / 3),
     "sine": dict(alpha=0.4, sp_frac=0.5),
 }
-# The official code's GPU setup: its sizes, and SP at alpha 0.02 of the [0, 1] cube (2.1 % of
-# the shape's diagonal) held for the first quarter of training. (It also normalises the MLP's
-# weights, which this file does not.)
+# The official code's GPU setup: its sizes, weight normalisation, and SP at alpha 0.02 of the
+# [0, 1] cube (2.1 % of the shape's diagonal) held for the first quarter of training.
 PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
-                    log2_table=19, noise="constant", alpha=0.021, sp_frac=0.25)
+                    log2_table=19, weight_norm=True, noise="constant", alpha=0.021, sp_frac=0.25)
 
 
 def check_knob(f, value):
@@ -312,37 +285,30 @@ def data_lines(path):
     """(line number, fields) of each line that holds data, as np.loadtxt reads them."""
     with open(path, errors="replace") as f:
         for number, line in enumerate(f, 1):
-            fields = line.split("#")[0].split()
-            if fields:
+            if fields := line.split("#")[0].split():
                 yield number, fields
 
 
 def line_number(path, row):
     """The file's line number of data row `row` (blank and comment lines are skipped)."""
-    for i, (number, _) in enumerate(data_lines(path)):
-        if i == row:
-            return number
+    return next(number for i, (number, _) in enumerate(data_lines(path)) if i == row)
 
 
 def first_bad_line(path):
     """An error message naming the first line that is not 3 or 6 finite numbers."""
     width = None
     for number, fields in data_lines(path):
-        width = width or len(fields)
+        width, text = width or len(fields), " ".join(fields)[:60]
         if len(fields) != width or width not in (3, 6):
-            return f"{path}: line {number}: expected {width if width in (3, 6) else '3 or 6'} " \
-                   f"numbers, got {len(fields)}"
+            expected = width if width in (3, 6) else "3 or 6"
+            return f"{path}: line {number}: expected {expected} numbers, got {len(fields)}"
         try:
             values = [float(v) for v in fields]
         except ValueError:
-            return f"{path}: line {number}: not a number: {line_text(fields)!r}"
+            return f"{path}: line {number}: not a number: {text!r}"
         if not all(math.isfinite(v) for v in values):
-            return f"{path}: line {number}: NaN or infinite value: {line_text(fields)!r}"
+            return f"{path}: line {number}: NaN or infinite value: {text!r}"
     return f"{path}: cannot be read as 'x y z [nx ny nz]' lines"
-
-
-def line_text(fields):
-    return " ".join(fields)[:60]
 
 
 def read_mesh(path):
@@ -413,23 +379,24 @@ class HashEncoding(nn.Module):
             if self.smoothstep:  # t^2 (3 - 2t) instead of t: grad f continuous across cells
                 t = t * t * (3 - 2 * t)
             value = 0
-            for corner in itertools.product((0, 1), repeat=self.dim):
-                c = torch.tensor(corner, device=x.device)
-                weight = torch.where(c == 1, t, 1 - t).prod(1)  # the (bi/tri)linear weight
-                rows = self.offsets[level] + self.vertex_row(lower.long() + c, res)
+            for corner in itertools.product((0, 1), repeat=self.dim):   # c_k = 0 or 1 per axis
+                weight = math.prod(t[:, k] if c else 1 - t[:, k] for k, c in enumerate(corner))
+                vertex = [lower[:, k].long() + c for k, c in enumerate(corner)]
+                rows = self.offsets[level] + self.vertex_row(vertex, res)
                 value = value + weight[:, None] * self.table[:, rows].T
             per_level.append(value)                             # (N, F)
         return torch.stack(per_level, 2).flatten(1)
 
     def vertex_row(self, i, res):
-        """The row, within its level, of grid vertices i (N, dim): sum_k i_k (res+1)^k on
-        a dense level, else the hash. The products stay below 2^49 in int64, so their
-        low 32 bits are tiny-cuda-nn's uint32 products, and mod T keeps the low bits."""
+        """The row, within its level, of the grid vertices with coordinates i = [i_0, ...]
+        (one tensor per axis): sum_k i_k (res+1)^k on a dense level, else the hash. The
+        products stay below 2^49 in int64, so their low 32 bits are tiny-cuda-nn's uint32
+        products, and mod T keeps the low bits."""
         if (res + 1) ** self.dim <= self.table_size:
-            return (i * (res + 1) ** torch.arange(self.dim, device=i.device)).sum(1)
-        h = i[:, 0] * self.PRIMES[0]
+            return sum(i_k * (res + 1) ** k for k, i_k in enumerate(i))
+        h = i[0] * self.PRIMES[0]
         for k in range(1, self.dim):
-            h = h ^ (i[:, k] * self.PRIMES[k])
+            h = h ^ (i[k] * self.PRIMES[k])
         return h & (self.table_size - 1)
 
 
@@ -442,8 +409,10 @@ class SDFField(nn.Module):
 
     With SP the hash grid is queried at the noisy point q = x + noise (reflected into
     the box), while the MLP sees the clean x, as in the official code; grad f is still
-    taken with respect to x. Change `Encoding` to try another encoding: any module
-    with an `out_dim` that maps (N, dim) points to (N, out_dim) features."""
+    taken with respect to x. To try another encoding, write a module that takes the same
+    arguments as HashEncoding, has an `out_dim` and maps (N, dim) points to (N, out_dim)
+    features; set `Encoding` to it, and train with --no-fast (FastSDFField below is
+    tied to the hash encoding)."""
     Encoding = HashEncoding
 
     def __init__(self, s: Settings, dim=3):
@@ -460,6 +429,9 @@ class SDFField(nn.Module):
         self.out = nn.Linear(s.hidden, 1)
         self.act = nn.Softplus(beta=100) if s.activation == "softplus" else nn.ReLU()
         self.geometric_init(s.init_radius)
+        if s.weight_norm:  # g and V start from the initial W, so f is unchanged
+            for layer in [*self.hidden, self.out]:
+                nn.utils.parametrizations.weight_norm(layer)
 
     @torch.no_grad()
     def geometric_init(self, radius):
@@ -666,18 +638,20 @@ class FastSDFField(SDFField):
     def mlp(self, inp, backward=False):
         """The MLP on its input (width, N): h <- act(W h + b); with backward=True also
         df/d input, by backpropagation: delta <- W^T (delta * act'(W h + b))."""
+        weights = [layer.weight for layer in self.hidden]  # read once: weight norm computes them
+        out_weight = self.out.weight
         h, pre = inp, []
-        for l, layer in enumerate(self.hidden):
+        for l, (layer, weight) in enumerate(zip(self.hidden, weights)):
             if l + 1 == self.skip:
                 h = torch.cat([h, inp]) / math.sqrt(2)
-            pre.append(torch.addmm(layer.bias[:, None], layer.weight, h))
+            pre.append(torch.addmm(layer.bias[:, None], weight, h))
             h = self.act(pre[-1])
-        f = torch.addmm(self.out.bias[:, None], self.out.weight, h)[0]
+        f = torch.addmm(self.out.bias[:, None], out_weight, h)[0]
         if not backward:
             return f
-        delta, d_skip = self.out.weight.T, 0
+        delta, d_skip = out_weight.T, 0
         for l in reversed(range(len(self.hidden))):
-            delta = self.hidden[l].weight.T @ (delta * self.act_slope(pre[l]))
+            delta = weights[l].T @ (delta * self.act_slope(pre[l]))
             if l + 1 == self.skip:  # the layer's input was concat(h, inp) / sqrt(2)
                 delta = delta / math.sqrt(2)
                 delta, d_skip = delta[:-len(inp)], delta[-len(inp):]
@@ -855,7 +829,7 @@ def train(cloud: PointCloud, s: Settings, progress=True, field=None):
     speed_up_cpu()
     torch.manual_seed(s.seed)
     dim = cloud.points.shape[1]  # 3, or 1 and 2 in playground2d.py
-    field = (field or make_field(s, dim)).to(device)
+    field = (make_field(s, dim) if field is None else field).to(device)
     points = torch.from_numpy(cloud.points).to(device)
     normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
     opt = make_optimizer(field, s)
@@ -876,9 +850,9 @@ def make_optimizer(field, s: Settings):
     """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still
     move; the table and the MLP have their own learning rates. fused: one pass over
     the table's numbers instead of a dozen."""
-    device = field.encoding.table.device
+    device = next(field.parameters()).device
     mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
-    return torch.optim.Adam([dict(params=[field.encoding.table], lr=s.lr_table),
+    return torch.optim.Adam([dict(params=list(field.encoding.parameters()), lr=s.lr_table),
                              dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
                             fused=device.type in ("cpu", "cuda"))
 
@@ -940,16 +914,14 @@ def speed_up_cpu():
 
 
 def memory_needed(s: Settings, dim=3):
-    """Roughly the bytes a run needs beyond Python and PyTorch themselves, by part.
-    `chunk`: the arrays a chunk keeps for the backward pass, per point about 16 F + 32
-    bytes for each of the 2^dim corners of every level (index, values, lerps) and 36
-    bytes per hidden unit (activations, slopes, their gradients, and what the
-    allocator keeps between chunks), as tests/bench.py measures. `batch`: the batch's
-    points, normals and noisy queries. `parameters`: the parameters five times over
-    (values, gradient, Adam's two averages, the table's gradient as it is summed).
-    `meshing`: the grid's float32 values about three times (the grid, its copy,
-    marching cubes' work)."""
+    """Roughly the bytes a run needs beyond Python and PyTorch, by part: `chunk`, what a
+    chunk keeps for the backward pass (per point, 16 F + 32 bytes for each corner of
+    every level and 36 per hidden unit, as tests/bench.py measures); `batch`, the batch's
+    points, normals and noise; `parameters`, five times over (values, gradient, Adam's
+    two averages, the table's gradient as it is summed); `meshing`, the grid three times."""
     per_point = s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers
+    if not s.fast:  # autograd's graph of the plain field keeps more, up to 1.6x as bench.py measures
+        per_point *= 1.6
     table = s.features * s.levels * min(2 ** s.log2_table, (s.finest_res + 1) ** dim)
     mlp = (dim + s.levels * s.features + s.hidden * (s.layers + 1)) * s.hidden
     return dict(chunk=min(s.chunk, 2 * s.batch) * per_point, batch=200 * s.batch,
@@ -967,8 +939,7 @@ def gigabytes(n):
 
 
 def memory_available(device):
-    """Free bytes on the device: the GPU's own memory for CUDA, else the machine's
-    (Linux's MemAvailable; None where it cannot be read)."""
+    """Free bytes: the GPU's own for CUDA, else Linux's MemAvailable (None if unknown)."""
     if device.type == "cuda":
         torch.cuda.empty_cache()  # what PyTorch keeps cached is free for it
         return torch.cuda.mem_get_info(device)[0]
@@ -980,11 +951,11 @@ def memory_available(device):
 
 
 def check_memory(s: Settings, device, dim=3):
-    """Refuse, before anything is computed, settings that would not fit in memory:
-    training on the device, meshing in the machine's memory (marching cubes runs there)."""
+    """Refuse settings that would not fit: training on the device, meshing on the CPU."""
     need = memory_needed(s, dim)
+    meshing = f"meshing at --resolution {s.resolution}"
     for what, parts, where in (("training", ("chunk", "batch", "parameters"), device),
-                               (f"meshing at --resolution {s.resolution}", ("meshing",), torch.device("cpu"))):
+                               (meshing, ("meshing",), torch.device("cpu"))):
         total, available = sum(need[p] for p in parts), memory_available(where)
         if available is not None and total > available:
             biggest = max(parts, key=need.get)
@@ -1004,8 +975,7 @@ def out_of_memory(s: Settings, device, dim=3):
 
 
 def is_out_of_memory(error):
-    """PyTorch reports a failed allocation on the CPU as a RuntimeError, on a GPU as
-    torch.OutOfMemoryError."""
+    """A failed allocation: a RuntimeError on the CPU, torch.OutOfMemoryError on a GPU."""
     return (isinstance(error, (MemoryError, torch.OutOfMemoryError))
             or "can't allocate memory" in str(error) or "out of memory" in str(error))
 
@@ -1017,43 +987,40 @@ def is_out_of_memory(error):
 @torch.no_grad()
 def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
     """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z], for
-    marching cubes, which needs only the signs away from the surface.
+    marching cubes, which needs f itself only near the surface and its sign elsewhere.
 
-    The zero set is a thin shell, so f is computed point by point only near it. The
-    grid is cut into blocks of block^3 cells, and f is first computed at the blocks'
-    corners. Every point of a block is within half its diagonal of a corner; so if
-    |grad f| <= L, a block whose corners all have one sign and |f| > L * (half its
-    diagonal) holds no zero of f: its points take the value of their nearest corner,
-    which has the right sign. The eikonal loss (4) keeps |grad f| near
-    1; L = lipschitz, and 0 computes every point. Chunks of 2^14 points keep the
-    encoding's index arrays in cache (1.3x faster than 2^16 here, at 128^3)."""
+    f is first computed at the corners of blocks of block^3 cells. Every point of a block is
+    within half its diagonal of a corner; so if |grad f| <= L = lipschitz (the eikonal loss
+    (4) keeps it near 1), a block whose corners share one sign and have |f| > L times that
+    half-diagonal holds no zero, and its points take their nearest corner's value, which has
+    the right sign. Only the other blocks are computed point by point (all for lipschitz = 0)."""
     device = next(field.parameters()).device
-    n, b, h = resolution, block, 2 / (resolution - 1)
+    res, spacing = resolution, 2 / (resolution - 1)
 
-    def f_at(index):  # f at grid points given by their integer coordinates (P, 3)
-        return torch.cat([field(index[i:i + chunk].float() * h - 1) for i in range(0, len(index), chunk)])
+    def f_at(index):  # f at the grid points of integer coordinates `index` (P, 3)
+        return torch.cat([field(index[i:i + chunk].float() * spacing - 1)
+                          for i in range(0, len(index), chunk)])
 
-    i = torch.arange(n, device=device)
+    axis = torch.arange(res, device=device)
     if lipschitz > 0:
-        m = (n - 2) // b + 2  # block corners per axis, at 0, b, ..., (m - 1) b >= n - 1
-        corner = (torch.arange(m, device=device) * b).clamp(max=n - 1)  # the last block may be thinner
-        coarse = f_at(torch.cartesian_prod(corner, corner, corner)).view(m, m, m)
-        corners = torch.stack([coarse[u:m - 1 + u, v:m - 1 + v, w:m - 1 + w]
-                               for u, v, w in itertools.product((0, 1), repeat=3)])
-        near_zero = corners.abs().amin(0) <= lipschitz * math.sqrt(3) / 2 * b * h
-        flagged = near_zero | ((corners > 0).any(0) & (corners <= 0).any(0))  # (m-1)^3 blocks
-        near = torch.div(i + b // 2, b, rounding_mode="floor")  # the nearest corner, per axis
-        values = coarse[near[:, None, None], near[None, :, None], near[None, None, :]]
-        # along an axis, grid point i lies in blocks (i - 1) // b and i // b (the same one
-        # unless i is on a block's face)
-        lo, hi = ((i - 1).clamp(min=0) // b).clamp(max=m - 2), (i // b).clamp(max=m - 2)
-        exact = torch.zeros(n, n, n, dtype=torch.bool, device=device)
+        n_corners = (res - 2) // block + 2  # per axis, the last at res - 1: the last block may be thinner
+        corner = (torch.arange(n_corners, device=device) * block).clamp(max=res - 1)
+        coarse = f_at(torch.cartesian_prod(corner, corner, corner)).view((n_corners,) * 3)
+        corners = coarse.unfold(0, 2, 1).unfold(1, 2, 1).unfold(2, 2, 1).flatten(3)  # the 8 of each block
+        near_zero = corners.abs().amin(-1) <= lipschitz * math.sqrt(3) / 2 * block * spacing
+        flagged = near_zero | ((corners > 0).any(-1) & (corners <= 0).any(-1))
+        nearest = (axis + block // 2) // block  # the nearest corner, per axis
+        values = coarse[nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]]
+        # along an axis, point i lies in blocks (i - 1) // block and i // block (one block unless on a face)
+        lo = ((axis - 1).clamp(min=0) // block).clamp(max=n_corners - 2)
+        hi = (axis // block).clamp(max=n_corners - 2)
+        exact = torch.zeros(res, res, res, dtype=torch.bool, device=device)
         for u, v, w in itertools.product((lo, hi), repeat=3):
             exact |= flagged[u[:, None, None], v[None, :, None], w[None, None, :]]
     else:
-        values = torch.empty(n, n, n, device=device)
-        exact = torch.ones(n, n, n, dtype=torch.bool, device=device)
-    for start in range(0, n, 16):  # a slab of x at a time: the index list stays small
+        values = torch.empty(res, res, res, device=device)
+        exact = torch.ones(res, res, res, dtype=torch.bool, device=device)
+    for start in range(0, res, 16):  # a slab of x at a time: the index list stays small
         index = exact[start:start + 16].nonzero()
         index[:, 0] += start
         if len(index):
@@ -1063,9 +1030,8 @@ def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
 
 @torch.no_grad()
 def sdf_slice(field, cloud: PointCloud, n=256):
-    """f on an n x n grid of the plane through the origin across the shape's thinnest
-    extent (the side view of an animal, say), and the names of the two axes it spans
-    and of the axis across it."""
+    """f on an n x n grid of the plane through the origin across the shape's thinnest extent
+    (an animal's side view, say), and the names of the two axes it spans and of its normal."""
     device = next(field.parameters()).device
     normal = int(np.argmin(np.ptp(cloud.points, axis=0)))
     u, v = [k for k in range(3) if k != normal]
@@ -1084,9 +1050,9 @@ def extract_mesh(values, cloud: PointCloud):
     if not values.min() < 0 < values.max():
         raise UserError("the learned field has no zero crossing on the grid, so no surface: "
                         "try more --iters, or a --init-radius that fits the shape")
-    h = 2 / (values.shape[0] - 1)
+    spacing = 2 / (values.shape[0] - 1)
     # skimage's default winding makes the face normals point to increasing f: outward
-    verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(h, h, h))
+    verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(spacing,) * 3)
     verts = (verts - 1) / cloud.scale + cloud.center
     return trimesh.Trimesh(verts, faces, process=False)
 
@@ -1097,17 +1063,14 @@ def extract_mesh(values, cloud: PointCloud):
 
 
 def mesh_metrics(pred, gt, samples=100_000, seed=0):
-    """How close pred is to gt (trimesh meshes in the same coordinates), with
-    distances in units of gt's bounding-box diagonal: `chamfer`, the mean of the two
-    mean distances from samples of one surface to the other surface, `hausdorff`, the
-    largest such distance, `iou`, the volume IoU of their insides, `components`, the
-    number of pieces of pred, and `samples`, the sample count.
+    """How close pred is to gt (trimesh meshes in the same coordinates), in units of gt's
+    bounding-box diagonal: `chamfer`, the mean of the two mean distances from samples of one
+    surface to the other surface, `hausdorff`, the largest such distance, `iou`, the volume
+    IoU of their insides, `components`, the number of pieces of pred, and `samples`.
 
-    Distances are exact point-to-triangle distances, so a mesh against itself gives 0
-    and values near the report's 1e-4 can be resolved with 100k samples. The official
-    evaluation (eval.py of [1]'s code) measures from each of 5M samples to the nearest
-    of 5M samples of the other mesh, which adds a floor of about 0.5 sqrt(area / 5M)
-    even for identical meshes: its numbers read a little higher than these."""
+    Distances are exact point-to-triangle distances, so a mesh against itself gives 0. The
+    official evaluation ([1]'s eval.py) measures to the nearest of 5M samples of the other
+    mesh, which adds a floor of about 0.5 sqrt(area / 5M): its numbers read a little higher."""
     center, scale = gt.bounds.mean(0), 1 / np.linalg.norm(gt.extents)
     pred, gt = scaled(pred, center, scale), scaled(gt, center, scale)
     to_gt = surface_distances(pred, gt, samples, seed)
@@ -1124,8 +1087,8 @@ def scaled(mesh, center, scale):
 
 
 def surface_distances(a, b, samples, seed):
-    """Distances from `samples` uniform random points on a's surface to b's surface
-    (the nearest point of any triangle of b, found with libigl's AABB tree)."""
+    """Distances from `samples` uniform random points on a's surface to b's surface (the
+    nearest point of any triangle of b, found with libigl's AABB tree)."""
     import igl
     import trimesh
     points, _ = trimesh.sample.sample_surface(a, samples, seed=seed)
@@ -1134,8 +1097,8 @@ def surface_distances(a, b, samples, seed):
 
 
 def volume_iou(a, b, samples, seed):
-    """|inside a and b| / |inside a or b| on uniform random points of the union of
-    the two bounding boxes, so volume of a outside b's box counts too."""
+    """|inside a and b| / |inside a or b| on uniform random points of the union of the two
+    bounding boxes, so volume of a outside b's box counts too."""
     lo = np.minimum(a.bounds[0], b.bounds[0])
     hi = np.maximum(a.bounds[1], b.bounds[1])
     points = np.random.default_rng(seed).uniform(lo, hi, (samples, 3))
@@ -1144,27 +1107,24 @@ def volume_iou(a, b, samples, seed):
 
 
 def inside(mesh, points):
-    """Which points lie inside the mesh, by its generalised winding number [5]: the
-    sum of the signed solid angles of its triangles seen from the point, over 4 pi.
-    It is 1 inside and 0 outside a closed mesh, and it degrades gracefully where the
-    mesh has holes (the scanned bunny's bottom): near a hole it goes smoothly from 1
-    to 0, so w > 0.5 still gives the inside, where ray casting needs a watertight
-    mesh. libigl sums far groups of triangles as one patch, as in [6]."""
+    """Which points lie inside the mesh: where its generalised winding number [5] (the signed
+    solid angles of its triangles seen from the point, over 4 pi; libigl's fast version [6])
+    is above 0.5. Unlike ray casting it needs no watertight mesh: near a hole (the scanned
+    bunny's bottom) it goes smoothly from 1 inside to 0 outside."""
     import igl
     return igl.fast_winding_number(mesh.vertices, mesh.faces.astype(np.int64), points) > 0.5
 
 
 def components(mesh):
-    """Number of connected pieces; faces that share a vertex are connected. Floating
-    blobs in the learned field show up here. A scipy graph search on the vertex graph
-    (0.3 s for 1.3M faces, where trimesh's split takes 6.5 s). It assumes that
-    neighbouring faces share vertices, as in marching-cubes meshes and PLY files."""
+    """Number of connected pieces, where faces that share a vertex are connected (as
+    neighbours do in marching-cubes meshes and PLY files). Floating blobs show up here."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
-    f, n = mesh.faces, len(mesh.vertices)
-    edges = coo_matrix((np.ones(2 * len(f)), (f[:, :2].ravel(), f[:, 1:].ravel())), shape=(n, n))
+    faces, n_vertices = mesh.faces, len(mesh.vertices)
+    edges = coo_matrix((np.ones(2 * len(faces)), (faces[:, :2].ravel(), faces[:, 1:].ravel())),
+                       shape=(n_vertices, n_vertices))
     _, label = connected_components(edges, directed=False)
-    return len(np.unique(label[f[:, 0]]))  # pieces with faces, not lone vertices
+    return len(np.unique(label[faces[:, 0]]))  # pieces with faces, not lone vertices
 
 
 # ----------------------------------------------------------------------------
@@ -1180,41 +1140,34 @@ def pyplot():
 
 
 def plot_losses(rows, path):
-    """Every weighted loss term and their total on a log axis against the step, and
-    the SP noise alpha on a second axis, like the report's Fig. 3. `rows` are the
-    rows of losses.csv, as dicts (numbers, or strings as csv reads them)."""
+    """Every weighted loss term and their total on a log axis against the step, and the SP
+    noise alpha on a second axis, like the report's Fig. 3. `rows` are the rows of
+    losses.csv, as dicts (numbers, or strings as csv reads them)."""
     plt = pyplot()
-    column = lambda key: np.array([float(r[key]) for r in rows])
-    terms = [k for k in LOSS_TERMS if k in rows[0]]
+    column = lambda key: np.array([float(row[key]) for row in rows])
     step = column("step")
     fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
-    for term in terms:
+    for term in [k for k in LOSS_TERMS if k in rows[0]]:
         ax.plot(step, column(term), lw=0.8, label=term)
     ax.plot(step, column("total"), color="black", lw=1.4, label="total")
-    ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("weighted loss")
+    ax.set(yscale="log", xlabel="step", ylabel="weighted loss", title="training losses")
     ax.grid(True, which="major", alpha=0.3)
     alpha_ax = ax.twinx()
     alpha_ax.plot(step, column("alpha"), color="tab:gray", ls="--", lw=1.2, label="SP alpha")
-    alpha_ax.set_ylabel("SP alpha (fraction of the diagonal)")
-    alpha_ax.set_ylim(bottom=0)
-    lines = ax.get_legend_handles_labels()
-    alpha_lines = alpha_ax.get_legend_handles_labels()
-    ax.legend(lines[0] + alpha_lines[0], lines[1] + alpha_lines[1], fontsize=8, loc="upper right")
-    ax.set_title("training losses")
+    alpha_ax.set(ylabel="SP alpha (fraction of the diagonal)", ylim=(0, None))
+    lines, labels = ax.get_legend_handles_labels()
+    alpha_lines, alpha_labels = alpha_ax.get_legend_handles_labels()
+    ax.legend(lines + alpha_lines, labels + alpha_labels, fontsize=8, loc="upper right")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
 
 def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
-    """The field on a plane: values[i, j] is f at (u_i, v_j) of a square grid on
-    [-1, 1]^2 in normalised coordinates, i along the horizontal axis, j up (as a 2D
-    slice of evaluate_grid's [x, y, z] array). Blue inside, red outside, white at 0;
-    the zero set in black and iso-lines every 0.05 in grey (dashed inside). For a
-    true distance the grey lines are evenly spaced; a black line away from the
-    surface is a spurious zero set."""
+    """The field on a plane: values[i, j] is f at (u_i, v_j) of a square grid on [-1, 1]^2,
+    i to the right, j up (as a 2D slice of evaluate_grid's array). The zero set in black and
+    iso-lines every 0.05 in grey (dashed inside): for a true distance they are evenly spaced,
+    and a black line away from the surface is a spurious zero set."""
     plt = pyplot()
     u = np.linspace(-1, 1, values.shape[0])
     v = np.linspace(-1, 1, values.shape[1])
@@ -1225,19 +1178,16 @@ def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
     if values.min() < 0 < values.max():
         ax.contour(u, v, values.T, levels=[0], colors="black", linewidths=1.6)
     fig.colorbar(image, ax=ax, label="f (iso-lines every 0.05)", ticks=ticks)
-    ax.set_xlabel(labels[0])
-    ax.set_ylabel(labels[1])
-    ax.set_title(title)
+    ax.set(xlabel=labels[0], ylabel=labels[1], title=title)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
 
 def sdf_image(ax, values):
-    """Draw values[i, j] = f(u_i, v_j) on [-1, 1]^2: white at f = 0, blue inside, red
-    outside, each sign with the whole of its half of the colour map (the inside is
-    usually much thinner than the outside). Returns the image and colour-bar ticks for
-    both halves, whose scales differ."""
+    """Draw values[i, j] = f(u_i, v_j) on [-1, 1]^2: white at 0, blue inside, red outside,
+    each sign with all of its half of the colour map (the inside is usually much thinner).
+    Returns the image and colour-bar ticks for both halves, whose scales differ."""
     plt = pyplot()
     from matplotlib.colors import TwoSlopeNorm
     from matplotlib.ticker import MaxNLocator
@@ -1264,39 +1214,43 @@ def render_preview(mesh, path, title="", up="z"):
         ax.set_axis_off()
     fig.suptitle(title, fontsize=10)
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92, wspace=0)
-    fig.savefig(path)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
     plt.close(fig)
+    from PIL import Image  # matplotlib's own dependency
+    # a palette of 256 colours: the same picture to the eye, in about half the bytes
+    Image.open(buffer).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT).save(path, "PNG")
 
 
 def upright(mesh, up):
-    """The mesh turned so that its axis `up` (x, y or z) becomes z, the renderer's up:
-    a cyclic shift of the coordinates, a rotation (no mirror image)."""
+    """The mesh turned so that its axis `up` (x, y or z) becomes z, the renderer's up: a
+    cyclic shift of the coordinates, a rotation (no mirror image)."""
     import trimesh
     shift = 2 - "xyz".index(up)
     return trimesh.Trimesh(np.roll(mesh.vertices, shift, axis=1), mesh.faces, process=False)
 
 
 def preview_up(s: Settings, input_path):
-    """The up axis of the previews: s.up, or for auto the convention of the input's kind."""
+    """The up axis of the previews: s.up, or for auto y for an .obj (the OBJ convention of
+    most scans), else z (as the shipped shapes)."""
     if s.up != "auto":
         return s.up
-    return "y" if Path(input_path).suffix.lower() in MESH_SUFFIXES else "z"
+    return "y" if Path(input_path).suffix.lower() == ".obj" else "z"
 
 
 def render_views(mesh, views, size=320, supersample=2):
     """RGB images (size, size, 3) of the mesh seen from each (elevation, azimuth),
     orthographic, z up, all at one scale that fits the shape to the image.
 
-    A small z-buffer rasteriser in numpy: matplotlib's 3D plots sort and draw every
-    polygon (27 s and 2.8 GB for three views of 1.3M faces, against 3 s here), and a
-    real renderer would be one more dependency. Faces are Lambert-shaded with one
-    light and both sides lit, so the inside shows through holes; rendering at twice
-    the size and averaging 2 x 2 pixels smooths the outline."""
+    A small z-buffer rasteriser in numpy, quick on millions of faces and no further
+    dependency. Faces are Lambert-shaded with one light and both sides lit, so the inside
+    shows through holes; rendering at `supersample` times the size and averaging pixels
+    smooths the outline."""
     import trimesh
-    n = size * supersample
+    side = size * supersample  # pixels per side while rendering
     cameras = [camera(*view) for view in views]
-    screens = [mesh.vertices @ r.T for r in cameras]  # right, up, towards the viewer
-    pixel = max(np.ptp(s[:, :2], axis=0).max() for s in screens) / (0.92 * n)
+    screens = [mesh.vertices @ rotation.T for rotation in cameras]  # right, up, towards the viewer
+    pixel = max(np.ptp(screen[:, :2], axis=0).max() for screen in screens) / (0.92 * side)
     # the rasteriser wants triangles at most 3 pixels wide: split the bigger ones
     a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
     longest = np.max([np.linalg.norm(x - y, axis=1) for x, y in ((a, b), (b, c), (c, a))], 0)
@@ -1304,19 +1258,18 @@ def render_views(mesh, views, size=320, supersample=2):
     vertices, split, parent = trimesh.remesh.subdivide_to_size(
         mesh.vertices, mesh.faces[big], 3 * pixel, max_iter=16, return_index=True)
     faces = np.concatenate([mesh.faces[~big], split])
-    source = np.concatenate([np.flatnonzero(~big), np.flatnonzero(big)[parent]])
-    normals = mesh.face_normals[source]
+    normals = mesh.face_normals[np.concatenate([np.flatnonzero(~big), np.flatnonzero(big)[parent]])]
     images = []
-    for r, s in zip(cameras, screens):
-        s = np.concatenate([s, vertices[len(s):] @ r.T])  # and the vertices added by splitting
-        middle = (s[:, :2].min(0) + s[:, :2].max(0)) / 2
+    for rotation, screen in zip(cameras, screens):
+        screen = np.concatenate([screen, vertices[len(screen):] @ rotation.T])  # and the split's new vertices
+        middle = (screen[:, :2].min(0) + screen[:, :2].max(0)) / 2
         # (column, row, depth) with the picture centred; rows go down
-        corners = np.stack([(s[:, 0] - middle[0]) / pixel + n / 2,
-                            (middle[1] - s[:, 1]) / pixel + n / 2, s[:, 2]], 1)[faces]
-        normal = normals @ r.T
+        corners = np.stack([(screen[:, 0] - middle[0]) / pixel + side / 2,
+                            (middle[1] - screen[:, 1]) / pixel + side / 2, screen[:, 2]], 1)[faces]
+        normal = normals @ rotation.T
         normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]  # a face seen from behind
         shade = 0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1)
-        value = rasterise(corners, shade, n)
+        value = rasterise(corners, shade, side)
         rgb = np.where(np.isnan(value)[..., None], 1.0,  # a white background
                        np.nan_to_num(value)[..., None] * PREVIEW_COLOR)
         images.append(rgb.reshape(size, supersample, size, supersample, 3).mean((1, 3)))
@@ -1324,19 +1277,18 @@ def render_views(mesh, views, size=320, supersample=2):
 
 
 def camera(elevation, azimuth):
-    """Rows: the screen's right and up directions and the direction to the viewer,
-    for a camera placed like matplotlib's view_init (degrees, z up)."""
-    e, a = np.radians(elevation), np.radians(azimuth)
-    to_viewer = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-    right = np.array([-np.sin(a), np.cos(a), 0.0])
+    """Rows: the screen's right and up directions and the direction to the viewer, for a
+    camera placed like matplotlib's view_init (degrees, z up)."""
+    el, az = np.radians(elevation), np.radians(azimuth)
+    to_viewer = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    right = np.array([-np.sin(az), np.cos(az), 0.0])
     return np.array([right, np.cross(to_viewer, right), to_viewer])
 
 
 def rasterise(corners, value, n):
-    """Z-buffer: an (n, n) image of the value of the nearest triangle covering each
-    pixel centre, nan where none does. corners (F, 3, 3) are the (column, row, depth)
-    of each triangle's corners, depth growing towards the viewer; pixel centres are
-    at whole numbers."""
+    """Z-buffer: an (n, n) image of the value of the nearest triangle covering each pixel
+    centre, nan where none does. corners (F, 3, 3) are the (column, row, depth) of each
+    triangle's corners, depth growing towards the viewer; pixel centres are at whole numbers."""
     pixel, depth, value = (np.concatenate(x) for x in zip(*fragments(corners, value, n)))
     nearest = np.full(n * n, -np.inf)
     np.maximum.at(nearest, pixel, depth)
@@ -1347,34 +1299,32 @@ def rasterise(corners, value, n):
 
 
 def fragments(corners, value, n, chunk=100_000):
-    """(pixel index, depth, value) of each pixel centre inside each triangle, a chunk
-    of triangles at a time. Triangles are small (at most 3 pixels wide), so each is
-    tested against the few pixel centres of its bounding box only, in one array op."""
-    for s in range(0, len(corners), chunk):
-        c, value_c = corners[s:s + chunk], value[s:s + chunk]
-        xy = c[:, 0, :2], c[:, 1, :2], c[:, 2, :2]
-        lo = np.ceil(np.minimum(np.minimum(*xy[:2]), xy[2]))
-        hi = np.floor(np.maximum(np.maximum(*xy[:2]), xy[2]))
-        a, b = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
+    """(pixel index, depth, value) of each pixel centre inside each triangle, a chunk of
+    triangles at a time. Triangles are small (at most 3 pixels wide), so each is tested
+    only against the few pixel centres of its bounding box, all in one array operation."""
+    for start in range(0, len(corners), chunk):
+        tri, tri_value = corners[start:start + chunk], value[start:start + chunk]
+        lo, hi = np.ceil(tri[:, :, :2].min(1)), np.floor(tri[:, :, :2].max(1))
+        a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
         det = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
         # edge-on triangles, and those between pixel centres, cover none
         keep = (det != 0) & (hi >= lo).all(1)
-        c, value_c, lo, hi, a, b, det = (x[keep] for x in (c, value_c, lo, hi, a, b, det))
+        tri, tri_value, lo, hi, a, b, det = (x[keep] for x in (tri, tri_value, lo, hi, a, b, det))
         span = int((hi - lo).max(initial=0)) + 1  # pixel centres per side of the biggest box
-        block = np.stack(np.meshgrid(np.arange(span), np.arange(span)), -1).reshape(-1, 2)
-        centre = lo[:, None] + block  # (f, span^2, 2) candidate pixel centres
-        d = centre - c[:, None, 0, :2]
+        box = np.stack(np.meshgrid(np.arange(span), np.arange(span)), -1).reshape(-1, 2)
+        centre = lo[:, None] + box  # (triangles, span^2, 2) candidate pixel centres
+        d = centre - tri[:, None, 0, :2]
         # barycentric coordinates: centre = corner 0 + u a + v b
         u = (d[..., 0] * b[:, None, 1] - d[..., 1] * b[:, None, 0]) / det[:, None]
         v = (a[:, None, 0] * d[..., 1] - a[:, None, 1] * d[..., 0]) / det[:, None]
-        f, k = np.nonzero((u >= 0) & (v >= 0) & (u + v <= 1))
-        yield (centre[f, k, 1].astype(np.int64) * n + centre[f, k, 0].astype(np.int64),
-               c[f, 0, 2] + u[f, k] * a[f, 2] + v[f, k] * b[f, 2], value_c[f])
+        t, k = np.nonzero((u >= 0) & (v >= 0) & (u + v <= 1))  # triangle, candidate centre
+        yield (centre[t, k, 1].astype(np.int64) * n + centre[t, k, 0].astype(np.int64),
+               tri[t, 0, 2] + u[t, k] * a[t, 2] + v[t, k] * b[t, 2], tri_value[t])
 
 
 def plot_compare(previews_or_meshes, logs, path, up="z"):
-    """Side-by-side runs: one preview per variant (a mesh, or an image from
-    render_views) and, below, their total losses on one log axis."""
+    """Side-by-side runs: one preview per variant (a mesh, or an image from render_views)
+    and, below, their total losses on one log axis."""
     plt = pyplot()
     names = list(previews_or_meshes)
     fig = plt.figure(figsize=(max(2.6 * len(names), 6), 5.6), dpi=100)
@@ -1390,11 +1340,9 @@ def plot_compare(previews_or_meshes, logs, path, up="z"):
     ax = fig.add_subplot(grid[1, :])
     for i, name in enumerate(names):
         rows = logs[name]
-        ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows],
+        ax.plot([float(row["step"]) for row in rows], [float(row["total"]) for row in rows],
                 color=f"C{i}", lw=1, label=name)
-    ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("total loss")
+    ax.set(yscale="log", xlabel="step", ylabel="total loss")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -1420,11 +1368,12 @@ def compare_table(results):
 
 
 def write_atomic(path, write):
-    """Call write(tmp_path) for a temporary file beside `path`, then rename it over
-    `path`: a crash leaves no half-written output. write() creates the file, so it
-    gets the permissions of any new file."""
+    """Call write(tmp_path) for a temporary file beside `path`, then rename it over `path`:
+    a crash leaves no half-written output. The temporary file is created new (not an existing
+    file or a link), with the permissions of any new file."""
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")  # the suffix names the format
+    tmp = path.with_name(f".{path.stem}.{os.urandom(4).hex()}.tmp{path.suffix}")  # suffix: the format
+    os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))  # a new file of ours
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -1453,9 +1402,9 @@ def write_outputs(out, writers):
 
 def write_csv(path, rows):
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 def write_json(path, obj):
@@ -1502,46 +1451,47 @@ class ArgumentParser(argparse.ArgumentParser):
 
 
 def make_parser():
-    p = ArgumentParser(description="Fit a neural SDF to a point cloud (see the docstring).")
-    p.add_argument("input", nargs="?", default=str(DEFAULT_INPUT),
-                   help=".xyz point cloud (x y z [nx ny nz]) or mesh (.obj .ply .off .stl) "
-                        "(default: shapes/creature.xyz)")
-    p.add_argument("--out", help="output folder (default: out/<input name>/)")
-    p.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input (default: "
-                                "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
-    p.add_argument("--compare", type=comma_list, metavar="NOISE,NOISE",
-                   help="run each SP schedule (e.g. none,exp,sine) with the same seed and data, "
-                        "then write compare.md and compare.png")
-    p.add_argument("--compare-loss", type=comma_list, metavar="LOSS,LOSS",
-                   help="the same for losses (e.g. siren,hotspot)")
-    p.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
-                   help="cpu: the defaults below; paper: the official code's GPU size, "
-                        + json.dumps(PAPER_PRESET) + " (default: cpu)")
-    for f in dataclasses.fields(Settings):
-        m, opt = f.metadata, "--" + f.name.replace("_", "-")
-        if f.type is bool:
-            p.add_argument(opt, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
-                           help=m["help"].replace("%", "%%"))
+    parser = ArgumentParser(description="Fit a neural SDF to a point cloud (see the docstring).")
+    parser.add_argument("input", nargs="?", default=str(DEFAULT_INPUT),
+                        help=".xyz point cloud (x y z [nx ny nz]) or mesh (.obj .ply .off .stl) "
+                             "(default: shapes/creature.xyz)")
+    parser.add_argument("--out", help="output folder (default: out/<input name>/)")
+    parser.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input (default: "
+                                     "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
+    parser.add_argument("--compare", type=comma_list, metavar="NOISE,NOISE",
+                        help="run each SP schedule (e.g. none,exp,sine) with the same seed and data, "
+                             "then write compare.md and compare.png")
+    parser.add_argument("--compare-loss", type=comma_list, metavar="LOSS,LOSS",
+                        help="the same for losses (e.g. siren,hotspot)")
+    parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
+                        help="cpu: the defaults below; paper: the official code's GPU size, "
+                             + json.dumps(PAPER_PRESET) + " (default: cpu)")
+    for setting in dataclasses.fields(Settings):
+        meta, option = setting.metadata, "--" + setting.name.replace("_", "-")
+        help_text = meta["help"].replace("%", "%%")
+        if setting.type is bool:
+            parser.add_argument(option, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
+                                help=help_text)
             continue
         # the knobs a preset fills in (default None) are floats, or strings with choices
-        kind = str if m["choices"] else float if f.default is None else f.type
-        if f.default is None:
+        kind = str if meta["choices"] else float if setting.default is None else setting.type
+        if setting.default is None:
             default = ""  # their help names the default of each --loss
         elif kind is float:
-            default = f" (default: {f.default:.4g})"
+            default = f" (default: {setting.default:.4g})"
         else:
-            default = f" (default: {f.default})"
-        p.add_argument(opt, type=kind, choices=m["choices"], default=argparse.SUPPRESS,
-                       metavar=None if m["choices"] else kind.__name__.upper(),
-                       help=m["help"].replace("%", "%%") + default)
-    return p
+            default = f" (default: {setting.default})"
+        parser.add_argument(option, type=kind, choices=meta["choices"], default=argparse.SUPPRESS,
+                            metavar=None if meta["choices"] else kind.__name__.upper(),
+                            help=help_text + default)
+    return parser
 
 
 def parse_args(argv):
     """The variants to run (a name and Settings each: one, or several for --compare),
     the input, the output folder and the ground-truth mesh of a command line."""
     args = vars(make_parser().parse_args(argv))
-    inp, out, gt, preset = args.pop("input"), args.pop("out"), args.pop("gt"), args.pop("preset")
+    input_path, out, gt, preset = args.pop("input"), args.pop("out"), args.pop("gt"), args.pop("preset")
     noises, losses = args.pop("compare"), args.pop("compare_loss")
     for option, values, knob_name in (("--compare", noises, "noise"), ("--compare-loss", losses, "loss")):
         if values is None:
@@ -1566,7 +1516,7 @@ def parse_args(argv):
                 variants[name] = Settings(**{**own, **args, **change})
             except ValueError as e:
                 raise UserError(f"--compare: {e}" if change else str(e))
-    return variants, inp, out or str(Path("out") / Path(inp).stem), gt
+    return variants, input_path, out or str(Path("out") / Path(input_path).stem), gt
 
 
 def comma_list(text):
@@ -1614,45 +1564,46 @@ def compare(cloud: PointCloud, variants, out, input_path):
         results[name] = run(cloud, s, Path(out) / name, input_path)
     table = compare_table({name: r["metrics"] or dict(train_seconds=r["train_seconds"])
                            for name, r in results.items()})
+    meshes = {name: r["mesh"] for name, r in results.items()}
+    logs = {name: r["log"] for name, r in results.items()}
+    up = preview_up(next(iter(variants.values())), input_path)  # the variants share the input
     write_outputs(Path(out), {
         "compare.md": lambda tmp: Path(tmp).write_text(table),
-        "compare.png": lambda tmp: plot_compare({n: r["mesh"] for n, r in results.items()},
-                                                {n: r["log"] for n, r in results.items()}, tmp,
-                                                preview_up(s, input_path))})
+        "compare.png": lambda tmp: plot_compare(meshes, logs, tmp, up)})
     print(table)
     return results
 
 
 def main(argv=None):
     try:
-        variants, inp, out, gt = parse_args(sys.argv[1:] if argv is None else argv)
+        variants, input_path, out, gt = parse_args(sys.argv[1:] if argv is None else argv)
         s = next(iter(variants.values()))  # the variants differ in noise or loss, not in data
         device = pick_device(s.device)
         t0 = time.perf_counter()
-        cloud = load_input(inp, s)
-        for v in variants.values():
-            if v.w_normal > 0 and cloud.normals is None:
-                raise UserError(f"{inp}: has no normals (3 columns), but the normal loss needs "
-                                f"them (--w-normal {v.w_normal:g}): use --loss hotspot, or --w-normal 0")
+        cloud = load_input(input_path, s)
+        for variant in variants.values():
+            if variant.w_normal > 0 and cloud.normals is None:
+                raise UserError(f"{input_path}: has no normals (3 columns), but the normal loss needs them "
+                                f"(--w-normal {variant.w_normal:g}): use --loss hotspot, or --w-normal 0")
         print(f"read {len(cloud.points)} points{' with normals' if cloud.normals is not None else ''}"
-              f" from {inp} in {time.perf_counter() - t0:.1f} s")
-        beside = Path(inp).with_name(Path(inp).stem + "_gt.ply")  # as in shapes/
-        if gt is None and Path(inp).suffix.lower() == ".xyz" and beside.is_file():
+              f" from {input_path} in {time.perf_counter() - t0:.1f} s")
+        beside = Path(input_path).with_name(Path(input_path).stem + "_gt.ply")  # as in shapes/
+        if gt is None and Path(input_path).suffix.lower() == ".xyz" and beside.is_file():
             gt = str(beside)
         if gt:
             if not Path(gt).is_file():
                 raise UserError(f"--gt {gt}: no such file")
             cloud.gt_mesh = read_mesh(Path(gt))
             print(f"ground truth: {gt}")
-        for v in variants.values():
-            check_memory(v, device, cloud.points.shape[1])
+        for variant in variants.values():
+            check_memory(variant, device, cloud.points.shape[1])
         single = list(variants) == ["run"]
-        names = OUTPUT_FILES if single else [f"{v}/{f}" for v in variants for f in OUTPUT_FILES]
-        out = prepare_out_dir(out, names, [inp, gt])
+        names = OUTPUT_FILES if single else [f"{v}/{file}" for v in variants for file in OUTPUT_FILES]
+        out = prepare_out_dir(out, names, [input_path, gt])
         if single:
-            run(cloud, s, out, inp)
+            run(cloud, s, out, input_path)
         else:
-            compare(cloud, variants, out, inp)
+            compare(cloud, variants, out, input_path)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)

@@ -32,6 +32,7 @@ ends up with radius roughly r * 1.9 / diagonal (see README.md).
 
 import argparse
 import os
+import sys
 import time
 from collections import namedtuple
 from functools import lru_cache
@@ -416,48 +417,6 @@ def make_shape(name, out_dir):
 
 
 # ---------------------------------------------------------------------------
-# Previews (matplotlib, headless).
-# ---------------------------------------------------------------------------
-
-VIEWS = [(25, -60), (-15, 15), (-70, -100)]     # (elevation, azimuth) in degrees
-
-
-def write_preview(mesh, path, title=""):
-    """Render a shaded mesh from three viewpoints into a small PNG."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    tris = mesh.triangles
-    # smooth shading: per face, the mean of its (area weighted) vertex normals
-    normals = mesh.vertex_normals[mesh.faces].mean(axis=1)
-    lo, hi = mesh.bounds
-    center, radius = (lo + hi) / 2, (hi - lo).max() / 2
-    fig = plt.figure(figsize=(10.5, 3.6), dpi=80)
-    for k, (elev, azim) in enumerate(VIEWS):
-        ax = fig.add_subplot(1, len(VIEWS), k + 1, projection="3d")
-        # light from the camera direction (a bit above): simple Lambert shading
-        e, a = np.radians(elev + 25), np.radians(azim + 20)
-        light = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-        shade = 0.25 + 0.75 * np.clip(normals @ light, 0, 1)
-        colors = np.outer(shade, [0.85, 0.65, 0.45])
-        # edges in the face colour close the seams between neighbouring
-        # triangles, through which hidden faces would otherwise shine through
-        ax.add_collection3d(Poly3DCollection(tris, facecolors=colors, edgecolors=colors,
-                                             linewidths=0.3))
-        for set_lim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), center):
-            set_lim(c - radius, c + radius)
-        ax.set_box_aspect((1, 1, 1))
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_axis_off()
-    fig.suptitle(title, fontsize=10)
-    fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92, wspace=0)
-    fig.savefig(path)
-    plt.close(fig)
-
-
-# ---------------------------------------------------------------------------
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -469,6 +428,9 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     os.makedirs(args.out, exist_ok=True)
+    if args.previews:  # drawn by sp_sdf.py's previewer, as its own outputs are
+        sys.path.insert(0, os.path.dirname(HERE))
+        import sp_sdf
     total = time.time()
     for name in args.only or SHAPES:
         info = make_shape(name, args.out)
@@ -478,7 +440,7 @@ def main(argv=None):
             os.makedirs(os.path.join(args.out, "previews"), exist_ok=True)
             mesh = trimesh.load(os.path.join(args.out, f"{name}_gt.ply"))
             title = f"{name} (genus {SHAPES[name].genus})"
-            write_preview(mesh, os.path.join(args.out, "previews", f"{name}.png"), title)
+            sp_sdf.render_preview(mesh, os.path.join(args.out, "previews", f"{name}.png"), title)
     print(f"total {time.time() - total:.1f} s")
 
 

@@ -17,7 +17,8 @@
    200k-face mesh against a 100k-face one.
 3. Memory: per point of a training step, for both fields, with the default and the
    paper model; the peak resident memory of the default run and of
-   `--preset paper --iters 3`.
+   `--preset paper --iters 3` (from a sphere of radius 0.5: 3 steps
+   leave the deep MLP's initial field without a zero to mesh otherwise).
 4. Peak resident memory of meshing at 512^3, and the time from launching
    `python sp_sdf.py cloud.xyz` with a 100k-point cloud to its first training step,
    each in a fresh process.
@@ -277,7 +278,7 @@ def bench_memory():
     with tempfile.TemporaryDirectory() as tmp:
         for label, args in (("default run (python sp_sdf.py)", []),
                             ("--preset paper --iters 3", [str(ROOT / "shapes" / "sphere.xyz"), "--preset",
-                                                          "paper", "--iters", "3"])):
+                                                          "paper", "--iters", "3", "--init-radius", "0.5"])):
             argv = [str(ROOT / "sp_sdf.py"), *args, "--out", str(Path(tmp) / "out")]
             t0 = time.perf_counter()
             script = MEMORY_RUN.format(argv=argv, tests=str(ROOT / "tests"))

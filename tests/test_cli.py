@@ -211,6 +211,7 @@ MEASURE_STEP = ("import sys; sys.path[:0] = [{root!r}, {tests!r}]; import bench;
                 "print(bench.step_memory(True, {{}}, {n}))")  # in a fresh process
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads Linux's VmHWM")
 def test_the_memory_estimate_bounds_what_a_step_takes():
     """The estimate's bytes per point against the peak memory of real steps of two
@@ -246,6 +247,7 @@ def test_a_full_disk_is_one_error_line_that_says_what_is_complete(tmp_path, caps
     assert sorted(p.name for p in out.iterdir()) == sorted(complete)  # and no temporary files
 
 
+@pytest.mark.slow
 def test_a_real_full_disk(tmp_path, sphere_xyz):
     """A 2 MB filesystem: the mesh, the log, the settings and the pictures fit, the 7 MB
     model does not."""

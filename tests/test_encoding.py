@@ -1,4 +1,5 @@
 """The hash encoding and the field, against independent computations."""
+import dataclasses
 import itertools
 import math
 
@@ -40,7 +41,7 @@ def corner_rows(enc, level, cells):
     if not isinstance(enc, sp_sdf.FastHashEncoding):
         corners = torch.tensor(list(itertools.product((0, 1), repeat=3)))
         vertices = (cells[:, None, :] + corners[None]).reshape(-1, 3)
-        return (enc.offsets[level] + enc.vertex_row(vertices, res)).view(-1, 8)
+        return (enc.offsets[level] + enc.vertex_row(vertices.unbind(1), res)).view(-1, 8)
     x = (cells.double() + 0.5) / res * 2 - 1
     p = (x.T + 1) / 2 * enc.res[:, None, None]  # (levels, 3, points)
     return enc.corner_index(p.floor().long())[level].T
@@ -306,6 +307,28 @@ def test_table_gradient_written_out_matches_autograd(dim, smoothstep):
     assert want.abs().max() > 1 and torch.allclose(ours, want, atol=1e-12)
 
 
+def test_weight_norm_starts_from_the_same_field_and_trains_row_lengths():
+    """With weight normalisation the field starts as without it; training then moves each
+    row's length g and direction V of every layer: after a step that changes only g, each
+    row of W has length g, whatever V is. --preset paper turns it on."""
+    s = small_settings(layers=3, skip=2)
+    torch.manual_seed(0)
+    plain = sp_sdf.SDFField(s)
+    torch.manual_seed(0)
+    normed = sp_sdf.SDFField(dataclasses.replace(s, weight_norm=True))
+    x = torch.rand(50, 3) * 2 - 1
+    assert torch.allclose(normed(x), plain(x), atol=1e-6)
+    for layer in [*normed.hidden, normed.out]:
+        g, v = layer.parametrizations.weight.original0, layer.parametrizations.weight.original1
+        with torch.no_grad():
+            g.mul_(torch.rand_like(g) + 0.5)
+            v.mul_(3.0)
+        assert torch.allclose(layer.weight.norm(dim=1), g.flatten(), rtol=1e-5)
+    assert not torch.allclose(normed(x), plain(x), atol=1e-3)
+    paper = sp_sdf.parse_args(["x.xyz", "--preset", "paper"])[0]["run"]
+    assert paper.weight_norm and not sp_sdf.Settings().weight_norm
+
+
 def both_fields(dim=3, **kw):
     """The plain and the fast field with the same parameters, away from their start."""
     plain, fast = perturbed_field(dim, fast=False, **kw), perturbed_field(dim, fast=True, **kw)
@@ -315,18 +338,23 @@ def both_fields(dim=3, **kw):
     return plain, fast
 
 
-@pytest.mark.parametrize("dim,activation,skip,smoothstep,alpha", [
-    (3, "softplus", 0, False, 0.0), (3, "softplus", 0, False, 0.3), (3, "softplus", 2, True, 0.3),
-    (3, "relu", 0, False, 0.3), (3, "relu", 3, False, 0.0), (2, "softplus", 0, False, 0.2),
-    (1, "softplus", 0, False, 0.2)])
-def test_fast_field_computes_what_the_plain_one_does(dim, activation, skip, smoothstep, alpha):
+@pytest.mark.parametrize("dim,activation,skip,smoothstep,alpha,weight_norm", [
+    (3, "softplus", 0, False, 0.0, False), (3, "softplus", 0, False, 0.3, False),
+    (3, "softplus", 2, True, 0.3, False), (3, "relu", 0, False, 0.3, False), (3, "relu", 3, False, 0.0, False),
+    (3, "softplus", 2, False, 0.3, True), (2, "softplus", 0, False, 0.2, False),
+    (1, "softplus", 0, False, 0.2, False), (1, "softplus", 0, False, 0.0, False)])
+def test_fast_field_computes_what_the_plain_one_does(dim, activation, skip, smoothstep, alpha, weight_norm):
     """FastSDFField (written-out gradients, one gather, Interpolate) against SDFField
     (a loop over levels, nn.Linear, autograd with create_graph): the same f, grad f,
     loss (6) and gradient of the loss with respect to every parameter. alpha = 0.3
     mirrors many noisy queries at the walls."""
-    plain, fast = both_fields(dim, activation=activation, layers=3, skip=skip, smoothstep=smoothstep)
+    # 2^5 rows: the finer levels are hashed in 1D too
+    plain, fast = both_fields(dim, activation=activation, layers=3, skip=skip, smoothstep=smoothstep,
+                              weight_norm=weight_norm, log2_table=5 if dim == 1 else SMALL["log2_table"])
+    assert 0 < fast.encoding.n_dense < fast.encoding.levels
     s = sp_sdf.Settings()
-    x = torch.rand(40, dim, dtype=torch.float64) * 1.9 - 0.95
+    x = torch.rand(40, dim, dtype=torch.float64) * 2.4 - 1.2  # some beyond the walls, clamped
+    x[0] = 1.0  # on the walls
     normals = torch.nn.functional.normalize(torch.randn(20, dim, dtype=torch.float64), dim=1)
     noise = sp_sdf.sp_noise(x, alpha) if alpha > 0 else None
     (f_plain, grad_plain), (f_fast, grad_fast) = plain.sdf_and_grad(x, noise), fast.sdf_and_grad(x, noise)

@@ -190,10 +190,18 @@ def fake_log(steps=300, as_strings=False):
 
 @pytest.mark.parametrize("as_strings", [False, True])  # as returned by train, as read from csv
 def test_plot_losses(tmp_path, as_strings):
+    """The surface term, drawn in matplotlib's first colour, falls from 100 to 0.1 over the
+    first half: its curve must be high on the left of the plot and low in the middle."""
     path = tmp_path / "losses.png"
     sp_sdf.plot_losses(fake_log(as_strings=as_strings), path)
-    read_png(path, 700, 400)
+    image = read_png(path, 700, 400)
     assert path.stat().st_size < 200_000
+    blue = np.abs(image[..., :3] - np.array([0x1F, 0x77, 0xB4]) / 255).max(2) < 0.1  # colour C0
+    rows, columns = np.nonzero(blue)
+    width = image.shape[1]
+    left = rows[(columns > 0.1 * width) & (columns < 0.2 * width)]
+    middle = rows[(columns > 0.4 * width) & (columns < 0.55 * width)]  # the legend is at the right
+    assert len(left) and len(middle) and np.median(left) < np.median(middle) - 0.3 * image.shape[0]
 
 
 def test_plot_slice_puts_the_first_index_horizontal(tmp_path):
@@ -209,12 +217,30 @@ def test_plot_slice_puts_the_first_index_horizontal(tmp_path):
     assert left[2] > left[0] + 0.2 and right[0] > right[2] + 0.2  # blue left, red right
 
 
-def test_plot_slice_of_a_circle(tmp_path):
+def test_plot_slice_draws_the_zero_set_of_a_circle_where_it_is(tmp_path):
+    """The SDF of a circle of radius 0.5 centred at (0.2, -0.1): the black zero contour must
+    lie at that circle, measured in the picture. The plot's square [-1, 1]^2 is found as the
+    box of its strongly coloured pixels (the colour bar lies to its right, beyond 0.78 of the
+    width)."""
     u = np.linspace(-1, 1, 200)
-    values = np.hypot(u[:, None], u[None, :]) - 0.5
+    values = np.hypot(u[:, None] - 0.2, u[None, :] + 0.1) - 0.5
     path = tmp_path / "slice.png"
     sp_sdf.plot_slice(values, path)
-    read_png(path, 520, 440)
+    image = read_png(path, 520, 440)[..., :3]
+    width = image.shape[1]
+    coloured = (image.max(2) - image.min(2) > 0.3) & (np.arange(width) < 0.78 * width)[None, :]
+    rows, columns = np.nonzero(coloured)
+    top, bottom, left, right = rows.min(), rows.max(), columns.min(), columns.max()
+    assert (bottom - top) == pytest.approx(right - left, rel=0.03)  # a square
+    black = image.max(2) < 0.2
+    black[:top] = black[bottom + 1:] = black[:, :left] = black[:, right + 1:] = False
+    rows, columns = np.nonzero(black)
+    x = (columns - left) / (right - left) * 2 - 1
+    y = 1 - (rows - top) / (bottom - top) * 2  # rows go down, y up
+    radius = np.hypot(x - 0.2, y + 0.1)
+    assert len(radius) > 100 and np.abs(radius - 0.5).max() < 0.03
+    angle = np.arctan2(y + 0.1, x - 0.2)
+    assert np.histogram(angle, bins=8, range=(-np.pi, np.pi))[0].min() > 5  # all the way round
 
 
 def test_render_views_of_a_sphere_frame_and_light_it():
@@ -227,6 +253,7 @@ def test_render_views_of_a_sphere_frame_and_light_it():
     assert np.nanmean(brightness[:100, :100]) > np.nanmean(brightness[100:, 100:]) + 0.1
 
 
+@pytest.mark.slow
 def test_render_preview_of_a_million_faces(tmp_path):
     mesh = sphere(subdivisions=8)  # 1.3M faces
     path = tmp_path / "preview.png"
@@ -258,3 +285,19 @@ def test_compare_table():
         "no SP", "0.001235", "0.04568", "0.9877", "3", "12.3"]
     assert [cell.strip() for cell in lines[3].strip("|").split("|")] == [
         "SP", "0.001", "0.02", "1.0000", "1", "100.0"]
+
+
+def test_the_preview_stands_a_mesh_on_its_up_axis():
+    """A box 4x taller along y than across, seen from the side: with up = y it stands (its
+    outline 4x as tall as wide), with up = z it lies; auto takes y for an .obj only."""
+    box = trimesh.creation.box(extents=(0.5, 2.0, 0.5))
+
+    def outline(up):
+        image = sp_sdf.render_views(sp_sdf.upright(box, up), [(0, 0)], size=200)[0]
+        rows, columns = np.nonzero((image < 0.99).any(axis=2))
+        return (rows.max() - rows.min()) / (columns.max() - columns.min())
+    assert outline("y") == pytest.approx(4, rel=0.1)
+    assert outline("z") == pytest.approx(1 / 4, rel=0.1)
+    s = sp_sdf.Settings()
+    assert [sp_sdf.preview_up(s, f) for f in ("a.obj", "a.OBJ", "a.ply", "a.xyz")] == ["y", "y", "z", "z"]
+    assert sp_sdf.preview_up(sp_sdf.Settings(up="x"), "a.obj") == "x"

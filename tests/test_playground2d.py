@@ -61,6 +61,7 @@ def test_a_short_2d_fit_of_a_circle_recovers_the_disk():
     assert metrics["iou"] > 0.95 and metrics["chamfer"] < 0.01
 
 
+@pytest.mark.slow
 def test_every_experiment_writes_its_figures_and_table(tmp_path):
     out = tmp_path / "pg"
     pg.main(["--iters", "15", "--out", str(out)])
@@ -71,7 +72,7 @@ def test_every_experiment_writes_its_figures_and_table(tmp_path):
         image = matplotlib.image.imread(out / name)
         assert min(image.shape[:2]) > 250 and image[..., :3].std() > 0.05
     table = (out / "metrics.md").read_text().splitlines()
-    assert len(table) == 2 + 3 + 5 + 8  # header, 3 line fits, 5 losses, 4 schedules x 2 shapes
+    assert len(table) == 2 + 5 + 5 + 8  # header, 5 line fits, 5 losses, 4 schedules x 2 shapes
 
 
 @pytest.mark.parametrize("args,words", [
@@ -79,6 +80,7 @@ def test_every_experiment_writes_its_figures_and_table(tmp_path):
     (["--experiment", "all-of-it"], "--experiment"), (["--seed", "-1"], "--seed"),
     (["--experiment", "nonunique", "--shape", "star"], "--shape"),
 ])
+@pytest.mark.slow
 def test_bad_options_end_in_one_error_line(args, words, tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "playground2d.py"), *args, "--out", str(tmp_path / "o")],
                        capture_output=True, text=True)
@@ -88,6 +90,7 @@ def test_bad_options_end_in_one_error_line(args, words, tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_list_names_every_shape():
     r = subprocess.run([sys.executable, str(ROOT / "playground2d.py"), "--list"], capture_output=True, text=True)
     assert r.returncode == 0 and [line.split()[0] for line in r.stdout.splitlines()] == list(pg.SHAPES)

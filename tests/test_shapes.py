@@ -145,6 +145,7 @@ def run_make_shapes(out_dir, *names):
                    check=True, capture_output=True)
 
 
+@pytest.mark.slow
 def test_make_shapes_is_deterministic_and_matches_the_shipped_files(tmp_path):
     names = ["sphere", "bracket"]
     run_make_shapes(tmp_path / "a", *names)
