@@ -1,6 +1,8 @@
 """The bad-input contract: one 'error:' line, exit status 2, no traceback, nothing written."""
 import dataclasses
 import errno
+import os
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -285,3 +287,20 @@ def test_the_paper_presets_noise_belongs_to_its_own_schedule():
     (hot,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--loss", "hotspot", "--noise",
                                 "constant"])[0].values()
     assert (hot.noise, hot.alpha, hot.sp_frac) == ("constant", 0.021, 0.25)
+
+
+def test_outputs_get_the_permissions_of_new_files_and_importing_changes_nothing(tmp_path):
+    """With umask 027 an output is rw-r----- (0666 less the umask), like any new file, and
+    importing the module (in a fresh process) leaves the process's umask as it was."""
+    script = "import os; os.umask(0o027); import sp_sdf; print(oct(os.umask(0)))"
+    r = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "0o27"
+    old = os.umask(0o027)
+    try:
+        sp_sdf.write_atomic(tmp_path / "a.txt", lambda tmp: Path(tmp).write_text("x"))
+        (tmp_path / "b.txt").write_text("x")  # an ordinary new file, for comparison
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o640
+    assert stat.S_IMODE((tmp_path / "b.txt").stat().st_mode) == 0o640
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]  # no temporary left
