@@ -1217,9 +1217,15 @@ def render_preview(mesh, path, title="", up="z"):
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png")
     plt.close(fig)
+    save_with_palette(buffer, path)
+
+
+def save_with_palette(png, path):
+    """The PNG `png` (a file name or a file object) saved at `path` with a palette of 256
+    colours: to the eye the same picture, in under half the bytes."""
     from PIL import Image  # matplotlib's own dependency
-    # a palette of 256 colours: the same picture to the eye, in about half the bytes
-    Image.open(buffer).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT).save(path, "PNG")
+    image = Image.open(png).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
+    image.save(path, "PNG", optimize=True)
 
 
 def upright(mesh, up):

@@ -144,11 +144,9 @@ def table(runs):
 
 
 def shrink(path, to=None):
-    """Store a figure (at `to`, or in its place) with a palette of 256 colours: under half
-    the bytes, and to the eye the same picture (the tutorial keeps each PNG under 300 KB)."""
-    from PIL import Image
-    image = Image.open(path).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
-    image.save(to or path, optimize=True)
+    """Store a figure (at `to`, or in its place) with a palette of 256 colours (the
+    tutorial keeps each PNG under 300 KB)."""
+    sp_sdf.save_with_palette(path, to or path)
 
 
 def draw(name, commands):
