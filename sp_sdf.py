@@ -16,19 +16,17 @@ Equation numbers (2)-(15) refer to the report this project reimplements
     python sp_sdf.py mesh.obj --loss hotspot    # a mesh is sampled into points
 
 References
-[1] S. Ling, M. Nimier-David, A. Jacobson, N. Sharp. Stochastic preconditioning
-    for neural field optimization. ACM TOG 44(4), 2025.
-[2] T. Mueller, A. Evans, C. Schied, A. Keller. Instant neural graphics primitives
-    with a multiresolution hash encoding. ACM TOG 41(4), 2022.
-[3] V. Sitzmann, J. Martel, A. Bergman, D. Lindell, G. Wetzstein. Implicit neural
-    representations with periodic activation functions. NeurIPS 2020.
-[4] Z. Wang, C. Wang, T. Yoshino, S. Tao, Z. Fu, T.-M. Li. HotSpot: signed
-    distance function optimization with an asymptotically sufficient condition.
-    CVPR 2025.
-[5] A. Jacobson, L. Kavan, O. Sorkine-Hornung. Robust inside-outside segmentation
-    using generalized winding numbers. ACM TOG 32(4), 2013.
-[6] G. Barill, N. Dickson, R. Schmidt, D. Levin, A. Jacobson. Fast winding numbers
-    for soups and clouds. ACM TOG 37(4), 2018.
+[1] Ling, Nimier-David, Jacobson, Sharp. Stochastic preconditioning for neural field
+    optimization. ACM TOG 44(4), 2025.
+[2] Mueller, Evans, Schied, Keller. Instant neural graphics primitives with a
+    multiresolution hash encoding. ACM TOG 41(4), 2022.
+[3] Sitzmann et al. Implicit neural representations with periodic activation functions
+    (SIREN). NeurIPS 2020.
+[4] Wang et al. HotSpot: signed distance function optimization with an asymptotically
+    sufficient condition. CVPR 2025.
+[5] Jacobson, Kavan, Sorkine-Hornung. Robust inside-outside segmentation using
+    generalized winding numbers. ACM TOG 32(4), 2013; Barill et al., fast winding
+    numbers for soups and clouds, ACM TOG 37(4), 2018.
 """
 import argparse
 import csv
@@ -73,11 +71,11 @@ class Settings:
     chunk: int = knob(2 ** 15, "points evaluated at once: memory grows with this, not with --batch", ge=1)
     # chosen on the creature; the official code's 1e-4 suits its 8000 steps of 250k points
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
-    lr_table: float = knob(3e-3, "Adam learning rate of the hash table: each entry sees few "
-                                 "points per step, so it takes larger steps than the MLP", gt=0)
+    lr_table: float = knob(3e-3, "Adam learning rate of the hash table, whose entries each see "
+                                 "few points per step", gt=0)
     seed: int = knob(0, "random seed: the same seed repeats a run on the same machine", ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
-    # losses (6) and (10)
+    # losses (6) and (10); a None is filled in by LOSS_PRESETS or SCHEDULE_PRESETS
     loss: str = knob("siren", "siren: surface + normal + eikonal + off-surface, eq. (6); "
                               "hotspot: surface + eikonal + heat, eq. (10), needs no normals",
                      choices=("siren", "hotspot"))
@@ -88,19 +86,18 @@ class Settings:
     w_heat: float | None = knob(None, "weight of the heat loss (9) at first [siren 0, hotspot 40]", ge=0)
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, hotspot 3]", gt=0)
-    # HotSpot's schedules (its configs/hotspot_nie.toml, ours too): a value is held for the
-    # first `hold` of training, then moves linearly to `ramp` times itself at the end. A
-    # small lambda at first makes the heat long-ranged, so it clears false surfaces far
-    # from the data; the growing lambda then sharpens it towards the distance (14)-(15).
+    # HotSpot's schedules (its configs/hotspot_nie.toml): a value is held for the first
+    # `hold` of training, then moves linearly to `ramp` times itself. A small lambda makes
+    # the heat long-ranged, to clear false surfaces far from the data; the growing lambda
+    # then sharpens it towards the distance (14)-(15).
     eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [hotspot 10]", gt=0)
     eikonal_hold: float | None = knob(None, "... held for this part of training [hotspot 0.2]", ge=0, le=1)
     heat_ramp: float | None = knob(None, "heat weight at the end / at first [hotspot 0.1]", gt=0)
     heat_hold: float | None = knob(None, "... held for this part of training [hotspot 0.8]", ge=0, le=1)
     lambda_ramp: float | None = knob(None, "lambda at the end / at first [hotspot 10]", gt=0)
     lambda_hold: float | None = knob(None, "... held for this part of training [hotspot 0.2]", ge=0, le=1)
-    # HotSpot's off-surface samples (the official code's too): half of them from a Gaussian
-    # at the origin, where the shape is, each weighted by uniform density / sampling
-    # density so that the heat term still estimates its integral over the box.
+    # HotSpot's off-surface samples: half from a Gaussian where the shape is, weighted by
+    # uniform / sampling density so that the heat term still estimates its integral (9)
     off_gaussian: float | None = knob(None, "fraction of the off-surface points from N(0, off_sigma^2 I), "
                                             "the rest uniform [siren 0, hotspot 0.5]", ge=0, le=1)
     off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis", gt=0, le=2)
@@ -115,11 +112,10 @@ class Settings:
     exp_floor: float = knob(0.01, "exp: alpha decays to this fraction of its start", gt=0, le=1)
     sine_cycles: float = knob(5.0, "sine: number of oscillations N_osc during the SP phase", ge=0)
     alpha_final: float = knob(0.0, "sine: alpha_final of the report's formula (diagonal fraction)", ge=0)
-    # the field
+    # the field; 2^16 table rows, not the official 2^19: in 500 steps of 10k points the
+    # larger table fits no better, and the smaller one stays in the CPU's caches
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
-    # 2^16 rows, not the official code's 2^19 (--preset paper): in 500 steps of 10k points
-    # the larger table fits no better, and the smaller one stays in the CPU's caches
     log2_table: int = knob(16, "log2 of the hash-table rows per level (the official code: 19)", ge=4, le=24)
     base_res: int = knob(16, "grid resolution of the coarsest level", ge=1)
     finest_res: int = knob(2048, "grid resolution of the finest level", ge=1, le=2 ** 16)
@@ -130,8 +126,7 @@ class Settings:
     skip: int = knob(0, "hidden layer that gets the input again (0: none; the paper preset: 4)", ge=0)
     activation: str = knob("softplus", "softplus (beta 100) or relu, (7)-(8)", choices=("softplus", "relu"))
     weight_norm: bool = knob(False, "weight normalisation, W = g V / |V|, of every layer (the official code)")
-    # 0.1 as the official code (its geoinit_bias): the smaller the untrained field's inside,
-    # the less empty space starts inside and has to be emptied.
+    # 0.1 as the official code: the smaller the untrained inside, the less there is to empty
     init_radius: float = knob(0.1, "the untrained field is the SDF of a sphere of this radius", gt=0)
     # data and output
     input_noise: float = knob(0.0, "Gaussian noise added to the input, a fraction of the diagonal", ge=0)
@@ -271,43 +266,35 @@ def read_xyz(path):
         raise UserError(f"{path}: empty file (expected lines 'x y z' or 'x y z nx ny nz')")
     if data.shape[1] not in (3, 6) or not np.isfinite(data).all():
         raise UserError(first_bad_line(path))
-    points, normals = data[:, :3], None
+    normals = None
     if data.shape[1] == 6:
         length = np.linalg.norm(data[:, 3:], axis=1, keepdims=True)
-        zero = np.flatnonzero(length < 1e-12)
-        if len(zero):
-            raise UserError(f"{path}: line {line_number(path, zero[0])}: zero-length normal")
-        normals = (data[:, 3:] / length).astype(np.float32)  # re-normalise
-    return points, normals
-
-
-def data_lines(path):
-    """(line number, fields) of each line that holds data, as np.loadtxt reads them."""
-    with open(path, errors="replace") as f:
-        for number, line in enumerate(f, 1):
-            if fields := line.split("#")[0].split():
-                yield number, fields
-
-
-def line_number(path, row):
-    """The file's line number of data row `row` (blank and comment lines are skipped)."""
-    return next(number for i, (number, _) in enumerate(data_lines(path)) if i == row)
+        if length.min() < 1e-12:
+            raise UserError(first_bad_line(path))  # names the line of the zero-length normal
+        normals = (data[:, 3:] / length).astype(np.float32)  # re-normalised
+    return data[:, :3], normals
 
 
 def first_bad_line(path):
-    """An error message naming the first line that is not 3 or 6 finite numbers."""
+    """An error message naming the first line that is not 3 or 6 finite numbers, or whose
+    normal has length zero. Blank lines and # comments are skipped, as np.loadtxt does."""
     width = None
-    for number, fields in data_lines(path):
-        width, text = width or len(fields), " ".join(fields)[:60]
-        if len(fields) != width or width not in (3, 6):
-            expected = width if width in (3, 6) else "3 or 6"
-            return f"{path}: line {number}: expected {expected} numbers, got {len(fields)}"
-        try:
-            values = [float(v) for v in fields]
-        except ValueError:
-            return f"{path}: line {number}: not a number: {text!r}"
-        if not all(math.isfinite(v) for v in values):
-            return f"{path}: line {number}: NaN or infinite value: {text!r}"
+    with open(path, errors="replace") as lines:
+        for number, line in enumerate(lines, 1):
+            if not (fields := line.split("#")[0].split()):
+                continue
+            width, text = width or len(fields), " ".join(fields)[:60]
+            if len(fields) != width or width not in (3, 6):
+                expected = width if width in (3, 6) else "3 or 6"
+                return f"{path}: line {number}: expected {expected} numbers, got {len(fields)}"
+            try:
+                values = [float(v) for v in fields]
+            except ValueError:
+                return f"{path}: line {number}: not a number: {text!r}"
+            if not all(math.isfinite(v) for v in values):
+                return f"{path}: line {number}: NaN or infinite value: {text!r}"
+            if width == 6 and math.hypot(*values[3:]) < 1e-12:
+                return f"{path}: line {number}: zero-length normal"
     return f"{path}: cannot be read as 'x y z [nx ny nz]' lines"
 
 
@@ -336,17 +323,13 @@ def sample_mesh(mesh, n, seed):
 
 
 class HashEncoding(nn.Module):
-    """Multiresolution hash encoding of points in [-1, 1]^dim (dim = 1, 2 or 3).
+    """Multiresolution hash encoding of points in [-1, 1]^dim (dim = 1, 2 or 3), the plain way.
 
-    Level l is a grid of resolution res_l = floor(base * b^l), b chosen so that the
-    last level has the finest resolution. Each grid vertex owns F features, a column
-    of the table (F, rows). A coarse level whose (res+1)^dim vertices fit in T rows
-    stores them densely, one row per vertex; a finer level shares T rows through the
-    spatial hash of [2], xor_k(i_k * prime_k) mod T, whose collisions the MLP sorts
-    out. The features of x at a level are the linear interpolation of the features
-    at the 2^dim corners of its cell. This is the plain version, a loop over the
-    levels; FastHashEncoding below computes the same numbers for all levels at once.
-    """
+    Level l is a grid of resolution floor(base * b^l), b such that the last is the finest.
+    Each grid vertex owns F features, a column of the table (F, rows). A coarse level whose
+    (res+1)^dim vertices fit in T rows stores one row per vertex; a finer one shares T rows
+    through [2]'s spatial hash xor_k(i_k * prime_k) mod T, whose collisions the MLP sorts
+    out. x's features at a level interpolate those of its cell's 2^dim corners."""
     PRIMES = (1, 2654435761, 805459861)
 
     def __init__(self, dim=3, levels=16, features=2, log2_table=16, base_res=16,
@@ -388,10 +371,9 @@ class HashEncoding(nn.Module):
         return torch.stack(per_level, 2).flatten(1)
 
     def vertex_row(self, i, res):
-        """The row, within its level, of the grid vertices with coordinates i = [i_0, ...]
-        (one tensor per axis): sum_k i_k (res+1)^k on a dense level, else the hash. The
-        products stay below 2^49 in int64, so their low 32 bits are tiny-cuda-nn's uint32
-        products, and mod T keeps the low bits."""
+        """The row, within its level, of the vertices i = [i_0, ...] (a tensor per axis):
+        sum_k i_k (res+1)^k on a dense level, else the hash (in int64, whose low 32 bits
+        are tiny-cuda-nn's uint32 products; mod T keeps the low bits)."""
         if (res + 1) ** self.dim <= self.table_size:
             return sum(i_k * (res + 1) ** k for k, i_k in enumerate(i))
         h = i[0] * self.PRIMES[0]
@@ -405,14 +387,10 @@ class HashEncoding(nn.Module):
 
 
 class SDFField(nn.Module):
-    """The field, the plain way: nn.Linear layers, and grad f by autograd.
-
-    With SP the hash grid is queried at the noisy point q = x + noise (reflected into
-    the box), while the MLP sees the clean x, as in the official code; grad f is still
-    taken with respect to x. To try another encoding, write a module that takes the same
-    arguments as HashEncoding, has an `out_dim` and maps (N, dim) points to (N, out_dim)
-    features; set `Encoding` to it, and train with --no-fast (FastSDFField below is
-    tied to the hash encoding)."""
+    """The field, the plain way: nn.Linear layers, and grad f by autograd. With SP the grid
+    is queried at q = x + noise (reflected into the box), the MLP sees the clean x, as in
+    the official code. To try another encoding: a module with HashEncoding's arguments, an
+    `out_dim`, mapping (N, dim) points to (N, out_dim); set `Encoding` to it, use --no-fast."""
     Encoding = HashEncoding
 
     def __init__(self, s: Settings, dim=3):
@@ -435,10 +413,9 @@ class SDFField(nn.Module):
 
     @torch.no_grad()
     def geometric_init(self, radius):
-        """SAL/IDR initialisation: with random hidden weights N(0, 2/width) and a last
-        layer of mean sqrt(pi/width), a ReLU-like MLP of x computes |x| in
-        expectation; the bias -radius makes it the SDF of a sphere. The encoding's
-        inputs start with zero weights, so the hash grid adds detail later."""
+        """SAL/IDR initialisation: hidden weights N(0, 2/width) and a last layer of mean
+        sqrt(pi/width) make a ReLU-like MLP compute |x| in expectation, the bias -radius
+        a sphere's SDF. The encoding's inputs start at weight 0: the grid adds detail later."""
         for layer in self.hidden:
             nn.init.normal_(layer.weight, 0.0, math.sqrt(2 / layer.out_features))
             nn.init.zeros_(layer.bias)
@@ -511,31 +488,22 @@ class FastHashEncoding(HashEncoding):
         return interpolate(corner_values(self.table, index), t, dt, jacobian)
 
     def corner_index(self, lower):
-        """Table row of every corner of the cells with lower corners `lower` (L, dim, N),
-        as (L, 2^dim, N). On dense levels corner c lies a fixed step from the lower
-        corner. Hashed levels hash every corner (xor does not distribute over +); as
-        xor and mod T act bit by bit, mod T is taken on the 2 * dim per-axis parts
-        i_k prime_k and (i_k + 1) prime_k rather than on the 2^dim corners."""
+        """Table row of every corner of the cells with lower corners `lower` (L, dim, N), as
+        (L, 2^dim, N): on dense levels a fixed step from the lower corner; on hashed levels
+        the xor of per-axis parts i_k prime_k or (i_k + 1) prime_k, each taken mod T first
+        (xor and mod T act bit by bit)."""
         d = self.n_dense
         index = lower.new_empty(self.levels, 2 ** self.dim, lower.shape[-1])
         base = (lower[:d] * self.stride[:d, :, None]).sum(1) + self.offset[:d, None]  # (d, N)
         torch.add(base[:, None, :], self.corner_step[:, :, None], out=index[:d])
         h = lower[d:] * self.primes[:, None]
         parts = torch.stack([h, h + self.primes[:, None]], 2).bitwise_and_(self.table_size - 1)
-        xor_corners(parts, out=index[d:])
+        for c, corner in enumerate(itertools.product((0, 1), repeat=self.dim)):
+            index[d:, c] = parts[:, 0, corner[0]]
+            for k in range(1, self.dim):
+                index[d:, c] ^= parts[:, k, corner[k]]
         index[d:] += self.offset[d:, None, None]
         return index
-
-
-def xor_corners(parts, out):
-    """The hash of every corner from per-axis parts (L, dim, 2, N), part_k[c_k] the
-    part of axis k: out (L, 2^dim, N) gets part_0[c_0] ^ part_1[c_1] ^ ... An outer
-    product with xor for the product: each axis doubles the corners."""
-    L, dim, _, N = parts.shape
-    corners = parts.new_zeros(L, 1, N)
-    for k in range(dim - 1):
-        corners = torch.bitwise_xor(corners[:, :, None], parts[:, k, None]).flatten(1, 2)
-    torch.bitwise_xor(corners[:, :, None], parts[:, -1, None], out=out.unflatten(1, (-1, 2)))
 
 
 def corner_values(table, index):
@@ -545,10 +513,9 @@ def corner_values(table, index):
 
 def interpolate(values, t, dt, jacobian):
     """The features from the corner values (F, L, 2^dim, N), as (F * L, N), and with
-    jacobian=True their derivatives (dim, F * L, N). One axis at a time: the lerp along
-    axis k pairs the corners that differ in c_k only and halves their number. The
-    derivative along axis k is that lerp's difference b - a, carried through the later
-    lerps (they are linear), times dt_k/dx_k."""
+    jacobian=True their derivatives (dim, F * L, N). The lerp along axis k pairs the corners
+    that differ in c_k only; the derivative along k is its difference b - a, carried through
+    the later (linear) lerps, times dt_k/dx_k."""
     diffs = []
     for k in range(t.shape[1]):
         tk = t[:, k, None]                                           # (L, 1, N)
@@ -570,12 +537,10 @@ def halves(values):
 
 
 class Interpolate(torch.autograd.Function):
-    """interpolate() at the table's rows `index`, with the table's gradient written out.
-    Features and derivatives are linear in the table, and so are the lerps: a lerp
-    v = (1 - t) a + t b hands the gradient g of v to its ends as (1 - t) g and t g, a
-    difference b - a hands its gradient to them as -g and +g. Undoing one axis at a
-    time doubles the corners until all 2^dim have theirs, which are then added into
-    their rows (scatter_add, the gather's mirror image)."""
+    """interpolate() at the table's rows `index`, with the table's gradient written out: a
+    lerp v = (1 - t) a + t b hands v's gradient g to its ends as (1 - t) g and t g, a
+    difference b - a as -g and +g. Undoing one axis at a time doubles the corners until
+    all 2^dim have theirs, which scatter_add (the gather's mirror image) adds into rows."""
 
     @staticmethod
     def forward(ctx, table, index, t, dt):
@@ -614,11 +579,10 @@ def undo_lerp(g, t, g_diff=None):
 
 
 class FastSDFField(SDFField):
-    """SDFField with FastHashEncoding, the points as columns, and grad f from the chain
-    rule written out: grad f = df/dx + (d enc/dq)^T df/d enc (times dq/dx, -1 where q
-    was mirrored at a wall). df/d input comes from the MLP's backward pass by hand, so
-    the losses of grad f need first derivatives only, where autograd's create_graph
-    would differentiate its own backward pass."""
+    """SDFField with FastHashEncoding, the points as columns, and grad f by the chain rule
+    written out: grad f = df/dx + (d enc/dq)^T df/d enc (times dq/dx = -1 where q was
+    mirrored). The losses of grad f then need first derivatives only, where autograd's
+    create_graph would differentiate its own backward pass."""
     Encoding = FastHashEncoding
 
     def forward(self, x, noise=None):
@@ -728,13 +692,11 @@ def loss_weights(t, s: Settings):
 
 
 def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=None, importance=None):
-    """The weighted terms of (6) or (10) that have a non-zero weight. The first
-    n_surface rows of f and grad are surface samples, the rest off-surface ones,
-    whose importance weights for the heat term are `importance`. weights: the
-    terms' weights and lambda at this step (loss_weights; default: at the start).
-    For a chunk of a batch of `batch` surface and `batch` off-surface points, each
-    term's mean is weighted by the chunk's share of the points it averages over, so
-    that the chunks' terms add up to the batch's."""
+    """The weighted terms of (6) or (10) with a non-zero weight (`weights`: loss_weights at
+    this step, default the start). The first n_surface rows of f and grad are surface
+    samples, the rest off-surface ones with the heat term's `importance` weights. In a chunk
+    of a batch of `batch` + `batch` points each term's mean is weighted by the chunk's
+    share of its points, so that the chunks' terms add up to the batch's."""
     weights = weights or loss_weights(0.0, s)
     n_off = len(f) - n_surface
     share = dict.fromkeys(LOSS_TERMS, 1.0) if batch is None else dict(
@@ -858,12 +820,10 @@ def make_optimizer(field, s: Settings):
 
 
 def training_step(field, opt, points, normals, s: Settings, alpha, weights=None):
-    """One step of Adam on the loss (6) or (10) with the terms' `weights` (default:
-    at the start), on a fresh batch: s.batch surface points drawn from the cloud and
-    as many off-surface points (offsurface_points).
-    The batch is evaluated in chunks of s.chunk points, each chunk's loss
-    back-propagated at once, so that memory is set by the chunk; their gradients add
-    up to the batch's. Returns the weighted loss terms as numbers."""
+    """One Adam step on the loss (6) or (10) with the terms' `weights`, on a fresh batch of
+    s.batch surface points and as many off-surface ones. Each chunk of s.chunk points is
+    back-propagated at once, so memory is set by the chunk; the gradients add up to the
+    batch's. Returns the weighted loss terms as numbers."""
     pick = torch.randint(len(points), (s.batch,), device=points.device)
     off, importance = offsurface_points(s.batch, points.shape[1], s, points.device)
     x = torch.cat([points[pick], off])
@@ -894,11 +854,9 @@ def training_step(field, opt, points, normals, s: Settings, alpha, weights=None)
 
 
 def speed_up_cpu():
-    """Far from the surface Softplus(beta=100) and its slope underflow into subnormal
-    numbers, which CPUs compute many times slower: flush them to zero (for the calling
-    thread). And let glibc keep the memory a step frees for the next step: each step
-    allocates and frees the same big arrays, and fresh pages from the OS are zeroed one
-    page fault at a time. Other C libraries are left as they are."""
+    """Flush subnormal numbers to zero (far from the surface Softplus(beta=100) underflows
+    into them, which CPUs compute many times slower), and let glibc keep the memory a step
+    frees for the next, which allocates the same big arrays (fresh pages fault one by one)."""
     torch.set_flush_denormal(True)
     try:
         mallopt = ctypes.CDLL("libc.so.6").mallopt
@@ -914,14 +872,13 @@ def speed_up_cpu():
 
 
 def memory_needed(s: Settings, dim=3):
-    """Roughly the bytes a run needs beyond Python and PyTorch, by part: `chunk`, what a
-    chunk keeps for the backward pass (per point, 16 F + 32 bytes for each corner of
-    every level and 36 per hidden unit, as tests/bench.py measures); `batch`, the batch's
-    points, normals and noise; `parameters`, five times over (values, gradient, Adam's
-    two averages, the table's gradient as it is summed); `meshing`, the grid three times."""
+    """Roughly the bytes a run needs beyond Python and PyTorch, by part: `chunk`, what a chunk
+    keeps for the backward pass (per point 16 F + 32 bytes for each corner of every level, 36
+    per hidden unit, 1.6x that for the plain field, as tests/bench.py measures); `batch`, its
+    points, normals and noise; `parameters`, five times over (values, gradient, Adam's two
+    averages, the summed table gradient); `meshing`, the grid three times."""
     per_point = s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers
-    if not s.fast:  # autograd's graph of the plain field keeps more, up to 1.6x as bench.py measures
-        per_point *= 1.6
+    per_point *= 1 if s.fast else 1.6
     table = s.features * s.levels * min(2 ** s.log2_table, (s.finest_res + 1) ** dim)
     mlp = (dim + s.levels * s.features + s.hidden * (s.layers + 1)) * s.hidden
     return dict(chunk=min(s.chunk, 2 * s.batch) * per_point, batch=200 * s.batch,
@@ -958,8 +915,7 @@ def check_memory(s: Settings, device, dim=3):
                                (meshing, ("meshing",), torch.device("cpu"))):
         total, available = sum(need[p] for p in parts), memory_available(where)
         if available is not None and total > available:
-            biggest = max(parts, key=need.get)
-            name, options = MEMORY_PARTS[biggest]
+            name, options = MEMORY_PARTS[biggest := max(parts, key=need.get)]
             raise UserError(f"{what} needs about {gigabytes(total)} of memory, {gigabytes(need[biggest])} "
                             f"of it for {name}, but {where.type} has {gigabytes(available)} available: "
                             f"lower {options}")
@@ -967,17 +923,11 @@ def check_memory(s: Settings, device, dim=3):
 
 def out_of_memory(s: Settings, device, dim=3):
     """The error line for running out of memory all the same."""
-    need, available = memory_needed(s, dim), memory_available(device)
-    parts = ", ".join(f"{MEMORY_PARTS[p][0]} {gigabytes(v)}" for p, v in need.items())
+    parts = ", ".join(f"{MEMORY_PARTS[p][0]} {gigabytes(v)}" for p, v in memory_needed(s, dim).items())
+    available = memory_available(device)
     have = "" if available is None else f"; {gigabytes(available)} available now"
     return (f"out of memory on {device.type} (estimated: {parts}{have}): "
             f"lower --chunk, --resolution or --log2-table")
-
-
-def is_out_of_memory(error):
-    """A failed allocation: a RuntimeError on the CPU, torch.OutOfMemoryError on a GPU."""
-    return (isinstance(error, (MemoryError, torch.OutOfMemoryError))
-            or "can't allocate memory" in str(error) or "out of memory" in str(error))
 
 
 # ----------------------------------------------------------------------------
@@ -987,13 +937,12 @@ def is_out_of_memory(error):
 @torch.no_grad()
 def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
     """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z], for
-    marching cubes, which needs f itself only near the surface and its sign elsewhere.
+    marching cubes, which needs f itself only where it changes sign between neighbours.
 
-    f is first computed at the corners of blocks of block^3 cells. Every point of a block is
-    within half its diagonal of a corner; so if |grad f| <= L = lipschitz (the eikonal loss
-    (4) keeps it near 1), a block whose corners share one sign and have |f| > L times that
-    half-diagonal holds no zero, and its points take their nearest corner's value, which has
-    the right sign. Only the other blocks are computed point by point (all for lipschitz = 0)."""
+    f is first computed on a coarse grid, every `block` points, so each point is within
+    r = sqrt(3) block / 2 spacings of a coarse point c. If |grad f| <= L = lipschitz (the
+    eikonal loss (4) keeps it near 1) and |f(c)| > L (r + 1 spacing), f keeps c's sign there
+    and at the point's neighbours: the point takes f(c). The others are computed exactly."""
     device = next(field.parameters()).device
     res, spacing = resolution, 2 / (resolution - 1)
 
@@ -1001,25 +950,14 @@ def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
         return torch.cat([field(index[i:i + chunk].float() * spacing - 1)
                           for i in range(0, len(index), chunk)])
 
-    axis = torch.arange(res, device=device)
+    values = torch.empty(res, res, res, device=device)
+    exact = torch.ones(res, res, res, dtype=torch.bool, device=device)
     if lipschitz > 0:
-        n_corners = (res - 2) // block + 2  # per axis, the last at res - 1: the last block may be thinner
-        corner = (torch.arange(n_corners, device=device) * block).clamp(max=res - 1)
-        coarse = f_at(torch.cartesian_prod(corner, corner, corner)).view((n_corners,) * 3)
-        corners = coarse.unfold(0, 2, 1).unfold(1, 2, 1).unfold(2, 2, 1).flatten(3)  # the 8 of each block
-        near_zero = corners.abs().amin(-1) <= lipschitz * math.sqrt(3) / 2 * block * spacing
-        flagged = near_zero | ((corners > 0).any(-1) & (corners <= 0).any(-1))
-        nearest = (axis + block // 2) // block  # the nearest corner, per axis
+        coarse_axis = (torch.arange(-(-(res - 1) // block) + 1, device=device) * block).clamp(max=res - 1)
+        coarse = f_at(torch.cartesian_prod(*[coarse_axis] * 3)).view((len(coarse_axis),) * 3)
+        nearest = (torch.arange(res, device=device) + block // 2) // block  # per axis
         values = coarse[nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]]
-        # along an axis, point i lies in blocks (i - 1) // block and i // block (one block unless on a face)
-        lo = ((axis - 1).clamp(min=0) // block).clamp(max=n_corners - 2)
-        hi = (axis // block).clamp(max=n_corners - 2)
-        exact = torch.zeros(res, res, res, dtype=torch.bool, device=device)
-        for u, v, w in itertools.product((lo, hi), repeat=3):
-            exact |= flagged[u[:, None, None], v[None, :, None], w[None, None, :]]
-    else:
-        values = torch.empty(res, res, res, device=device)
-        exact = torch.ones(res, res, res, dtype=torch.bool, device=device)
+        exact = values.abs() <= lipschitz * (math.sqrt(3) * block / 2 + 1) * spacing
     for start in range(0, res, 16):  # a slab of x at a time: the index list stays small
         index = exact[start:start + 16].nonzero()
         index[:, 0] += start
@@ -1063,14 +1001,11 @@ def extract_mesh(values, cloud: PointCloud):
 
 
 def mesh_metrics(pred, gt, samples=100_000, seed=0):
-    """How close pred is to gt (trimesh meshes in the same coordinates), in units of gt's
-    bounding-box diagonal: `chamfer`, the mean of the two mean distances from samples of one
-    surface to the other surface, `hausdorff`, the largest such distance, `iou`, the volume
-    IoU of their insides, `components`, the number of pieces of pred, and `samples`.
-
-    Distances are exact point-to-triangle distances, so a mesh against itself gives 0. The
-    official evaluation ([1]'s eval.py) measures to the nearest of 5M samples of the other
-    mesh, which adds a floor of about 0.5 sqrt(area / 5M): its numbers read a little higher."""
+    """How close pred is to gt (meshes in the same coordinates), in gt's bounding-box
+    diagonals: `chamfer`, the mean of the two mean distances from samples of one surface to
+    the other, `hausdorff`, the largest, `iou`, the volume IoU of their insides, `components`,
+    pred's pieces. Distances are exact (to triangles, so a mesh against itself gives 0); [1]'s
+    eval.py measures to the nearest of 5M samples, which reads about 0.5 sqrt(area / 5M) higher."""
     center, scale = gt.bounds.mean(0), 1 / np.linalg.norm(gt.extents)
     pred, gt = scaled(pred, center, scale), scaled(gt, center, scale)
     to_gt = surface_distances(pred, gt, samples, seed)
@@ -1107,10 +1042,9 @@ def volume_iou(a, b, samples, seed):
 
 
 def inside(mesh, points):
-    """Which points lie inside the mesh: where its generalised winding number [5] (the signed
-    solid angles of its triangles seen from the point, over 4 pi; libigl's fast version [6])
-    is above 0.5. Unlike ray casting it needs no watertight mesh: near a hole (the scanned
-    bunny's bottom) it goes smoothly from 1 inside to 0 outside."""
+    """Where the mesh's generalised winding number [5] (its triangles' signed solid angles
+    seen from the point, over 4 pi) is above 0.5. Unlike ray casting it needs no watertight
+    mesh: near a hole (the scanned bunny's bottom) it goes smoothly from 1 to 0."""
     import igl
     return igl.fast_winding_number(mesh.vertices, mesh.faces.astype(np.int64), points) > 0.5
 
@@ -1155,9 +1089,7 @@ def plot_losses(rows, path):
     alpha_ax = ax.twinx()
     alpha_ax.plot(step, column("alpha"), color="tab:gray", ls="--", lw=1.2, label="SP alpha")
     alpha_ax.set(ylabel="SP alpha (fraction of the diagonal)", ylim=(0, None))
-    lines, labels = ax.get_legend_handles_labels()
-    alpha_lines, alpha_labels = alpha_ax.get_legend_handles_labels()
-    ax.legend(lines + alpha_lines, labels + alpha_labels, fontsize=8, loc="upper right")
+    alpha_ax.legend(handles=ax.lines + alpha_ax.lines, fontsize=8, loc="upper right")  # both axes' lines
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -1207,7 +1139,7 @@ PREVIEW_COLOR = np.array([0.85, 0.65, 0.45])
 def render_preview(mesh, path, title="", up="z"):
     """The mesh, shaded, from three viewpoints side by side, the axis `up` upwards."""
     plt = pyplot()
-    images = render_views(upright(mesh, up), PREVIEW_VIEWS)
+    images = render_views(mesh, PREVIEW_VIEWS, up=up)
     fig, axes = plt.subplots(1, len(images), figsize=(3.2 * len(images), 3.5), dpi=100)
     for ax, image in zip(axes, images):
         ax.imshow(image)
@@ -1228,56 +1160,40 @@ def save_with_palette(png, path):
     image.save(path, "PNG", optimize=True)
 
 
-def upright(mesh, up):
-    """The mesh turned so that its axis `up` (x, y or z) becomes z, the renderer's up: a
-    cyclic shift of the coordinates, a rotation (no mirror image)."""
-    import trimesh
-    shift = 2 - "xyz".index(up)
-    return trimesh.Trimesh(np.roll(mesh.vertices, shift, axis=1), mesh.faces, process=False)
-
-
 def preview_up(s: Settings, input_path):
-    """The up axis of the previews: s.up, or for auto y for an .obj (the OBJ convention of
-    most scans), else z (as the shipped shapes)."""
-    if s.up != "auto":
-        return s.up
-    return "y" if Path(input_path).suffix.lower() == ".obj" else "z"
+    """s.up, or for auto y for an .obj (the OBJ convention of most scans), else z (as shapes/)."""
+    return s.up if s.up != "auto" else "y" if Path(input_path).suffix.lower() == ".obj" else "z"
 
 
-def render_views(mesh, views, size=320, supersample=2):
-    """RGB images (size, size, 3) of the mesh seen from each (elevation, azimuth),
-    orthographic, z up, all at one scale that fits the shape to the image.
+def render_views(mesh, views, size=320, supersample=2, up="z", per_pixel=4, seed=0):
+    """RGB images (size, size, 3) of the mesh seen from each (elevation, azimuth), the axis
+    `up` upwards, orthographic, all at one scale that fits the shape to the image.
 
-    A small z-buffer rasteriser in numpy, quick on millions of faces and no further
-    dependency. Faces are Lambert-shaded with one light and both sides lit, so the inside
-    shows through holes; rendering at `supersample` times the size and averaging pixels
-    smooths the outline."""
+    A point splatter in numpy: the surface is sampled at about `per_pixel` points per
+    pixel's area, and each pixel shows its nearest sample (a z-buffer), Lambert-shaded by
+    its face's normal with one light, both sides lit so the inside shows through holes.
+    Rendering at `supersample` times the size and averaging smooths outline and grain."""
     import trimesh
     side = size * supersample  # pixels per side while rendering
     cameras = [camera(*view) for view in views]
-    screens = [mesh.vertices @ rotation.T for rotation in cameras]  # right, up, towards the viewer
-    pixel = max(np.ptp(screen[:, :2], axis=0).max() for screen in screens) / (0.92 * side)
-    # the rasteriser wants triangles at most 3 pixels wide: split the bigger ones
-    a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
-    longest = np.max([np.linalg.norm(x - y, axis=1) for x, y in ((a, b), (b, c), (c, a))], 0)
-    big = longest > 3 * pixel
-    vertices, split, parent = trimesh.remesh.subdivide_to_size(
-        mesh.vertices, mesh.faces[big], 3 * pixel, max_iter=16, return_index=True)
-    faces = np.concatenate([mesh.faces[~big], split])
-    normals = mesh.face_normals[np.concatenate([np.flatnonzero(~big), np.flatnonzero(big)[parent]])]
+    turn = lambda x: np.roll(x, 2 - "xyz".index(up), axis=1)  # axis `up` to z: a rotation, no mirror
+    corners = [turn(mesh.vertices) @ rotation[:2].T for rotation in cameras]  # (right, up) of each vertex
+    pixel = max(np.ptp(c, axis=0).max() for c in corners) / (0.92 * side)
+    points, face = trimesh.sample.sample_surface(mesh, int(per_pixel * mesh.area / pixel ** 2) + 1, seed=seed)
     images = []
-    for rotation, screen in zip(cameras, screens):
-        screen = np.concatenate([screen, vertices[len(screen):] @ rotation.T])  # and the split's new vertices
-        middle = (screen[:, :2].min(0) + screen[:, :2].max(0)) / 2
-        # (column, row, depth) with the picture centred; rows go down
-        corners = np.stack([(screen[:, 0] - middle[0]) / pixel + side / 2,
-                            (middle[1] - screen[:, 1]) / pixel + side / 2, screen[:, 2]], 1)[faces]
-        normal = normals @ rotation.T
+    for rotation, c in zip(cameras, corners):
+        screen = turn(points) @ rotation.T  # right, up, towards the viewer
+        # the pixel of each sample, the picture centred; rows go down
+        column, row = ((screen[:, :2] - (c.min(0) + c.max(0)) / 2) / pixel * [1, -1] + side / 2).T
+        index = np.clip(row, 0, side - 1).astype(int) * side + np.clip(column, 0, side - 1).astype(int)
+        nearest = np.full(side * side, -np.inf)
+        np.maximum.at(nearest, index, screen[:, 2])
+        front = screen[:, 2] >= nearest[index]
+        normal = turn(mesh.face_normals[face[front]]) @ rotation.T
         normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]  # a face seen from behind
-        shade = 0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1)
-        value = rasterise(corners, shade, side)
-        rgb = np.where(np.isnan(value)[..., None], 1.0,  # a white background
-                       np.nan_to_num(value)[..., None] * PREVIEW_COLOR)
+        value = np.full(side * side, np.nan)
+        value[index[front]] = 0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1)
+        rgb = np.where(np.isnan(value)[:, None], 1.0, np.nan_to_num(value)[:, None] * PREVIEW_COLOR)
         images.append(rgb.reshape(size, supersample, size, supersample, 3).mean((1, 3)))
     return images
 
@@ -1291,43 +1207,6 @@ def camera(elevation, azimuth):
     return np.array([right, np.cross(to_viewer, right), to_viewer])
 
 
-def rasterise(corners, value, n):
-    """Z-buffer: an (n, n) image of the value of the nearest triangle covering each pixel
-    centre, nan where none does. corners (F, 3, 3) are the (column, row, depth) of each
-    triangle's corners, depth growing towards the viewer; pixel centres are at whole numbers."""
-    pixel, depth, value = (np.concatenate(x) for x in zip(*fragments(corners, value, n)))
-    nearest = np.full(n * n, -np.inf)
-    np.maximum.at(nearest, pixel, depth)
-    image = np.full(n * n, np.nan)
-    front = depth >= nearest[pixel]
-    image[pixel[front]] = value[front]
-    return image.reshape(n, n)
-
-
-def fragments(corners, value, n, chunk=100_000):
-    """(pixel index, depth, value) of each pixel centre inside each triangle, a chunk of
-    triangles at a time. Triangles are small (at most 3 pixels wide), so each is tested
-    only against the few pixel centres of its bounding box, all in one array operation."""
-    for start in range(0, len(corners), chunk):
-        tri, tri_value = corners[start:start + chunk], value[start:start + chunk]
-        lo, hi = np.ceil(tri[:, :, :2].min(1)), np.floor(tri[:, :, :2].max(1))
-        a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-        det = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-        # edge-on triangles, and those between pixel centres, cover none
-        keep = (det != 0) & (hi >= lo).all(1)
-        tri, tri_value, lo, hi, a, b, det = (x[keep] for x in (tri, tri_value, lo, hi, a, b, det))
-        span = int((hi - lo).max(initial=0)) + 1  # pixel centres per side of the biggest box
-        box = np.stack(np.meshgrid(np.arange(span), np.arange(span)), -1).reshape(-1, 2)
-        centre = lo[:, None] + box  # (triangles, span^2, 2) candidate pixel centres
-        d = centre - tri[:, None, 0, :2]
-        # barycentric coordinates: centre = corner 0 + u a + v b
-        u = (d[..., 0] * b[:, None, 1] - d[..., 1] * b[:, None, 0]) / det[:, None]
-        v = (a[:, None, 0] * d[..., 1] - a[:, None, 1] * d[..., 0]) / det[:, None]
-        t, k = np.nonzero((u >= 0) & (v >= 0) & (u + v <= 1))  # triangle, candidate centre
-        yield (centre[t, k, 1].astype(np.int64) * n + centre[t, k, 0].astype(np.int64),
-               tri[t, 0, 2] + u[t, k] * a[t, 2] + v[t, k] * b[t, 2], tri_value[t])
-
-
 def plot_compare(previews_or_meshes, logs, path, up="z"):
     """Side-by-side runs: one preview per variant (a mesh, or an image from render_views)
     and, below, their total losses on one log axis."""
@@ -1338,7 +1217,7 @@ def plot_compare(previews_or_meshes, logs, path, up="z"):
     for i, name in enumerate(names):
         shown = previews_or_meshes[name]
         if not isinstance(shown, np.ndarray):
-            shown = render_views(upright(shown, up), PREVIEW_VIEWS[:1], size=256)[0]  # the panel's size
+            shown = render_views(shown, PREVIEW_VIEWS[:1], size=256, up=up)[0]  # the panel's size
         ax = fig.add_subplot(grid[0, i])
         ax.imshow(shown)
         ax.set_title(name, color=f"C{i}", fontsize=10)  # the colour of its loss curve
@@ -1464,32 +1343,24 @@ def make_parser():
     parser.add_argument("--out", help="output folder (default: out/<input name>/)")
     parser.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input (default: "
                                      "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
-    parser.add_argument("--compare", type=comma_list, metavar="NOISE,NOISE",
-                        help="run each SP schedule (e.g. none,exp,sine) with the same seed and data, "
-                             "then write compare.md and compare.png")
-    parser.add_argument("--compare-loss", type=comma_list, metavar="LOSS,LOSS",
-                        help="the same for losses (e.g. siren,hotspot)")
+    parser.add_argument("--compare", type=comma_list, metavar="RUN,RUN",
+                        help="runs with the same seed and data, each an SP schedule (none,exp,sine), a "
+                             "loss (siren,hotspot) or both (hotspot+exp); writes compare.md and compare.png")
     parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
                         help="cpu: the defaults below; paper: the official code's GPU size, "
                              + json.dumps(PAPER_PRESET) + " (default: cpu)")
     for setting in dataclasses.fields(Settings):
         meta, option = setting.metadata, "--" + setting.name.replace("_", "-")
-        help_text = meta["help"].replace("%", "%%")
+        # a knob that a preset fills in (default None) names each preset's value in its help
+        help_text = meta["help"].replace("%", "%%") + ("" if setting.default is None
+                                                       else f" (default: {setting.default})")
         if setting.type is bool:
             parser.add_argument(option, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
                                 help=help_text)
             continue
-        # the knobs a preset fills in (default None) are floats, or strings with choices
         kind = str if meta["choices"] else float if setting.default is None else setting.type
-        if setting.default is None:
-            default = ""  # their help names the default of each --loss
-        elif kind is float:
-            default = f" (default: {setting.default:.4g})"
-        else:
-            default = f" (default: {setting.default})"
         parser.add_argument(option, type=kind, choices=meta["choices"], default=argparse.SUPPRESS,
-                            metavar=None if meta["choices"] else kind.__name__.upper(),
-                            help=help_text + default)
+                            metavar=None if meta["choices"] else kind.__name__.upper(), help=help_text)
     return parser
 
 
@@ -1498,30 +1369,32 @@ def parse_args(argv):
     the input, the output folder and the ground-truth mesh of a command line."""
     args = vars(make_parser().parse_args(argv))
     input_path, out, gt, preset = args.pop("input"), args.pop("out"), args.pop("gt"), args.pop("preset")
-    noises, losses = args.pop("compare"), args.pop("compare_loss")
-    for option, values, knob_name in (("--compare", noises, "noise"), ("--compare-loss", losses, "loss")):
-        if values is None:
-            continue
-        if not values or len(set(values)) != len(values):
-            raise UserError(f"{option}: expected a comma-separated list without repeats, got {values}")
-        if knob_name in args:
-            raise UserError(f"{option} sets --{knob_name} for each run: give one of them, not both")
+    runs = args.pop("compare")
+    if runs is not None and (not runs or len(set(runs)) != len(runs)):
+        raise UserError(f"--compare: expected a comma-separated list without repeats, got {runs}")
+    knob_of = {name: knob_name for knob_name in ("noise", "loss")
+               for name in Settings.__dataclass_fields__[knob_name].metadata["choices"]}
     paper = PAPER_PRESET if preset == "paper" else {}
     variants = {}
-    for noise in noises or [None]:
-        for loss in losses or [None]:
-            name = "+".join(v for v in (noise, loss) if v) or "run"
-            change = {k: v for k, v in (("noise", noise), ("loss", loss)) if v}
-            # the preset's SP belongs to its own schedule, not to a compared one, and not to
-            # HotSpot, which runs without SP unless told
-            hotspot = (loss or args.get("loss")) == "hotspot"
-            schedule = noise or args.get("noise", None if hotspot else paper.get("noise"))
-            own = {k: v for k, v in paper.items()
-                   if not (schedule != paper.get("noise") and k in ("noise", "alpha", "sp_frac"))}
-            try:
-                variants[name] = Settings(**{**own, **args, **change})
-            except ValueError as e:
-                raise UserError(f"--compare: {e}" if change else str(e))
+    for run_name in runs or ["run"]:
+        change = {}
+        for name in run_name.split("+") if runs else []:
+            if name not in knob_of:
+                raise UserError(f"--compare: {name!r} is neither an SP schedule "
+                                f"({', '.join(SCHEDULE_PRESETS)}) nor a loss ({', '.join(LOSS_PRESETS)})")
+            if knob_of[name] in args:
+                raise UserError(f"--compare sets --{knob_of[name]} for each run: give one of them, not both")
+            change[knob_of[name]] = name
+        # the preset's SP belongs to its own schedule, not to another one, and not to
+        # HotSpot, which runs without SP unless told
+        hotspot = change.get("loss", args.get("loss")) == "hotspot"
+        schedule = change.get("noise", args.get("noise", None if hotspot else paper.get("noise")))
+        own = {k: v for k, v in paper.items()
+               if not (schedule != paper.get("noise") and k in ("noise", "alpha", "sp_frac"))}
+        try:
+            variants[run_name] = Settings(**{**own, **args, **change})
+        except ValueError as e:
+            raise UserError(f"--compare: {e}" if change else str(e))
     return variants, input_path, out or str(Path("out") / Path(input_path).stem), gt
 
 
@@ -1613,8 +1486,9 @@ def main(argv=None):
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
-    except (MemoryError, RuntimeError) as e:
-        if not is_out_of_memory(e):
+    except (MemoryError, RuntimeError) as e:  # a failed allocation: RuntimeError on the CPU
+        if not (isinstance(e, (MemoryError, torch.OutOfMemoryError)) or "can't allocate memory" in str(e)
+                or "out of memory" in str(e)):
             raise
         print(f"error: {out_of_memory(s, device)}", file=sys.stderr)
         sys.exit(2)

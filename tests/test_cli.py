@@ -52,7 +52,8 @@ BAD_OPTIONS = {
     "negative weight": (["--w-normal", "-1"], ["--w-normal"]),
     "unknown preset": (["--preset", "huge"], ["--preset"]),
     "unknown compare": (["--compare", "none,gauss"], ["--compare", "gauss"]),
-    "unknown compare loss": (["--compare-loss", "siren,l1"], ["--compare", "l1"]),
+    "unknown compare loss": (["--compare", "siren,l1"], ["--compare", "l1"]),
+    "unknown compare pair": (["--compare", "hotspot+gauss"], ["--compare", "gauss"]),
     "empty compare": (["--compare", ","], ["--compare", "list"]),
     "repeated compare": (["--compare", "exp,exp"], ["--compare", "repeats"]),
     "compare and noise": (["--compare", "none,exp", "--noise", "sine"], ["--compare", "--noise"]),
@@ -161,7 +162,8 @@ def test_compare_variants_share_everything_but_the_compared_knob():
     assert list(variants) == ["none", "exp", "sine"]
     assert [v.noise for v in variants.values()] == ["none", "exp", "sine"]
     assert all(v.alpha == 0.03 and v.loss == "siren" for v in variants.values())
-    losses = sp_sdf.parse_args(["x.xyz", "--compare-loss", "siren,hotspot"])[0]
+    losses = sp_sdf.parse_args(["x.xyz", "--compare", "siren,hotspot,hotspot+exp"])[0]
+    assert losses["hotspot+exp"].w_heat == 40 and losses["hotspot+exp"].noise == "exp"
     assert losses["hotspot"].w_heat == 40 and losses["siren"].w_heat == 0  # weights follow the loss
     assert (losses["hotspot"].noise, losses["siren"].noise) == ("none", "exp")  # and so does SP
 
@@ -281,7 +283,7 @@ def test_the_paper_presets_noise_belongs_to_its_own_schedule():
     (mine,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--alpha", "0.05"])[0].values()
     assert (mine.noise, mine.alpha, mine.sp_frac) == ("constant", 0.05, 0.25)
     # HotSpot runs without SP, with the paper preset too, unless a schedule is named
-    losses = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--compare-loss", "siren,hotspot"])[0]
+    losses = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--compare", "siren,hotspot"])[0]
     assert [(s.noise, s.alpha, s.hidden) for s in losses.values()] == [("constant", 0.021, 256),
                                                                        ("none", 0.0, 256)]
     (hot,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--loss", "hotspot", "--noise",

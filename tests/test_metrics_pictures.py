@@ -248,6 +248,8 @@ def test_render_views_of_a_sphere_frame_and_light_it():
     covered = (image < 0.99).any(axis=2)
     # a sphere's outline is a disc; the picture fits it to 92 % of the width
     assert covered.mean() == pytest.approx(np.pi * 0.46 ** 2, rel=0.02)
+    row, column = np.mgrid[:200, :200] + 0.5 - 100
+    assert covered[np.hypot(row, column) < 0.44 * 200].all()  # and leaves no hole in it
     # the light comes from the upper left
     brightness = np.where(covered, image.mean(axis=2), np.nan)
     assert np.nanmean(brightness[:100, :100]) > np.nanmean(brightness[100:, 100:]) + 0.1
@@ -293,7 +295,7 @@ def test_the_preview_stands_a_mesh_on_its_up_axis():
     box = trimesh.creation.box(extents=(0.5, 2.0, 0.5))
 
     def outline(up):
-        image = sp_sdf.render_views(sp_sdf.upright(box, up), [(0, 0)], size=200)[0]
+        image = sp_sdf.render_views(box, [(0, 0)], size=200, up=up)[0]
         rows, columns = np.nonzero((image < 0.99).any(axis=2))
         return (rows.max() - rows.min()) / (columns.max() - columns.min())
     assert outline("y") == pytest.approx(4, rel=0.1)
