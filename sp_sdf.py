@@ -76,34 +76,38 @@ class Settings:
     seed: int = knob(0, "random seed: the same seed repeats a run on the same machine", ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
     # losses (6) and (10); a None is filled in by LOSS_PRESETS or SCHEDULE_PRESETS
-    loss: str = knob("siren", "siren: surface + normal + eikonal + off-surface, eq. (6); "
-                              "hotspot: surface + eikonal + heat, eq. (10), needs no normals",
-                     choices=("siren", "hotspot"))
-    w_surface: float | None = knob(None, "weight of the surface loss (2) [siren 3e3, hotspot 350]", ge=0)
-    w_normal: float | None = knob(None, "weight of the normal loss (3) [siren 1e2, hotspot 0]", ge=0)
-    w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first [siren 5, hotspot 3]", ge=0)
-    w_offsurface: float | None = knob(None, "weight of the off-surface loss (5) [siren 1e2, hotspot 0]", ge=0)
-    w_heat: float | None = knob(None, "weight of the heat loss (9) at first [siren 0, hotspot 40]", ge=0)
+    loss: str = knob("siren-heat", "siren-heat: surface + normal + eikonal + heat, eq. (6) with the heat "
+                                   "loss (9) for the off-surface loss (5); siren: eq. (6); hotspot: "
+                                   "surface + eikonal + heat, eq. (10), needs no normals",
+                     choices=("siren-heat", "siren", "hotspot"))
+    w_surface: float | None = knob(None, "weight of the surface loss (2) [hotspot 350, else 3e3]", ge=0)
+    w_normal: float | None = knob(None, "weight of the normal loss (3) [hotspot 0, else 1e2]", ge=0)
+    w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first [hotspot 3, else 5]", ge=0)
+    w_offsurface: float | None = knob(None, "weight of the off-surface loss (5) [siren 1e2, else 0]", ge=0)
+    w_heat: float | None = knob(None, "weight of the heat loss (9) at first [siren 0, else 40]", ge=0)
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
-    heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, hotspot 3]", gt=0)
+    heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, else 3]", gt=0)
     # HotSpot's schedules (its configs/hotspot_nie.toml): a value is held for the first
     # `hold` of training, then moves linearly to `ramp` times itself. A small lambda makes
     # the heat long-ranged, to clear false surfaces far from the data; the growing lambda
     # then sharpens it towards the distance (14)-(15).
-    eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [hotspot 10]", gt=0)
-    eikonal_hold: float | None = knob(None, "... held for this part of training [hotspot 0.2]", ge=0, le=1)
-    heat_ramp: float | None = knob(None, "heat weight at the end / at first [hotspot 0.1]", gt=0)
-    heat_hold: float | None = knob(None, "... held for this part of training [hotspot 0.8]", ge=0, le=1)
-    lambda_ramp: float | None = knob(None, "lambda at the end / at first [hotspot 10]", gt=0)
-    lambda_hold: float | None = knob(None, "... held for this part of training [hotspot 0.2]", ge=0, le=1)
+    eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [hotspot 10, else 1]", gt=0)
+    eikonal_hold: float | None = knob(None, "... held for this part of training [hotspot 0.2, else 1]",
+                                      ge=0, le=1)
+    heat_ramp: float | None = knob(None, "heat weight at the end / at first [siren 1, else 0.1]", gt=0)
+    heat_hold: float | None = knob(None, "... held for this part of training [siren 1, else 0.8]",
+                                   ge=0, le=1)
+    lambda_ramp: float | None = knob(None, "lambda at the end / at first [siren 1, else 10]", gt=0)
+    lambda_hold: float | None = knob(None, "... held for this part of training [siren 1, else 0.2]",
+                                     ge=0, le=1)
     # HotSpot's off-surface samples: half from a Gaussian where the shape is, weighted by
     # uniform / sampling density so that the heat term still estimates its integral (9)
     off_gaussian: float | None = knob(None, "fraction of the off-surface points from N(0, off_sigma^2 I), "
-                                            "the rest uniform [siren 0, hotspot 0.5]", ge=0, le=1)
+                                            "the rest uniform [siren 0, else 0.5]", ge=0, le=1)
     off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis", gt=0, le=2)
     importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density")
     # stochastic preconditioning
-    noise: str | None = knob(None, "SP schedule of alpha [siren exp, hotspot none]",
+    noise: str | None = knob(None, "SP schedule of alpha [hotspot none, else exp]",
                              choices=("none", "exp", "constant", "sine"))
     alpha: float | None = knob(None, "SP noise standard deviation at the start, a fraction of the diagonal "
                                      "[exp 0.2, constant 0.02, sine 0.4]", ge=0)
@@ -160,13 +164,18 @@ class Settings:
 # component's pdf), so its 20 is our 40. Eikonal 3, not 1: in 500 steps the inside spreads
 # from the small initial sphere along the eikonal term, and with 1 the bracket's far corners
 # break off. No SP: with it the cage's hollow fills (tutorial, section 8.3).
+# siren-heat, the default, is (6) with HotSpot's heat term for (5): (5) pushes f away from 0
+# on both sides of a false surface, so it cannot move one, and the cage's hollow keeps the
+# untrained sphere's inside; (9) is lowest where |f| is large, so it empties the hollow.
+SIREN = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0, noise="exp")
+HEAT = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0, lambda_hold=0.2,
+            off_gaussian=0.5)
 LOSS_PRESETS = {
-    "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0,
-                  heat_lambda=15.0, eikonal_ramp=1.0, eikonal_hold=1.0, heat_ramp=1.0, heat_hold=1.0,
-                  lambda_ramp=1.0, lambda_hold=1.0, off_gaussian=0.0, noise="exp"),
-    "hotspot": dict(w_surface=350.0, w_normal=0.0, w_eikonal=3.0, w_offsurface=0.0, w_heat=40.0,
-                    heat_lambda=3.0, eikonal_ramp=10.0, eikonal_hold=0.2, heat_ramp=0.1, heat_hold=0.8,
-                    lambda_ramp=10.0, lambda_hold=0.2, off_gaussian=0.5, noise="none"),
+    "siren-heat": dict(**SIREN, **HEAT, w_offsurface=0.0),
+    "siren": dict(**SIREN, w_offsurface=1e2, w_heat=0.0, heat_lambda=15.0, heat_ramp=1.0, heat_hold=1.0,
+                  lambda_ramp=1.0, lambda_hold=1.0, off_gaussian=0.0),
+    "hotspot": dict(**HEAT, w_surface=350.0, w_normal=0.0, w_eikonal=3.0, eikonal_ramp=10.0, eikonal_hold=0.2,
+                    w_offsurface=0.0, noise="none"),
 }
 # SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a
 # third: in 500 steps of 10k points, at 2 % the hash grid fits the data locally at once and
@@ -1345,7 +1354,7 @@ def make_parser():
                                      "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
     parser.add_argument("--compare", type=comma_list, metavar="RUN,RUN",
                         help="runs with the same seed and data, each an SP schedule (none,exp,sine), a "
-                             "loss (siren,hotspot) or both (hotspot+exp); writes compare.md and compare.png")
+                             "loss (siren-heat,siren,hotspot) or both (siren+none); writes compare.md/png")
     parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
                         help="cpu: the defaults below; paper: the official code's GPU size, "
                              + json.dumps(PAPER_PRESET) + " (default: cpu)")

@@ -5,9 +5,10 @@
     python tests/quality.py --only torus armadillo    # some of the inputs
     python tests/quality.py --settings "--loss hotspot" # some of the rows
 
-Fits each input with the default settings, with `--noise none`, with `--loss hotspot`
-(whose default is no SP) and with `--loss hotspot --noise exp` (seed 0, as `python sp_sdf.py
-INPUT ...` would; HotSpot does not use the normals), and prints one Markdown table:
+Fits each input with the default settings (--loss siren-heat, SP exp), with `--noise none`,
+with the report's loss (6) `--loss siren` (SP exp) and with `--loss hotspot` (whose default is
+no SP; it does not use the normals), seed 0 as `python sp_sdf.py INPUT ...` would, and prints
+one Markdown table:
 Chamfer, Hausdorff and IoU against the ground truth, the number of pieces (and the ground
 truth's), and the training time; then a short one of Chamfer (pieces), a row per input.
 The shipped shapes come with their ground truth (shapes/NAME_gt.ply); a mesh input is its
@@ -26,8 +27,8 @@ import sp_sdf  # noqa: E402
 SHIPPED = ["torus", "creature", "cage", "knot", "comb", "bracket"]
 REPORT = {"armadillo": "armadillo.obj", "cow": "cow.obj", "robot dog": "robotdog.obj",
           "bunny": "stanford-bunny.obj"}
-VARIANTS = {"default": {}, "--noise none": dict(noise="none"), "--loss hotspot": dict(loss="hotspot"),
-            "--loss hotspot --noise exp": dict(loss="hotspot", noise="exp")}
+VARIANTS = {"default": {}, "--noise none": dict(noise="none"), "--loss siren": dict(loss="siren"),
+            "--loss hotspot": dict(loss="hotspot")}
 
 
 def inputs(data):

@@ -58,7 +58,7 @@ BAD_OPTIONS = {
     "repeated compare": (["--compare", "exp,exp"], ["--compare", "repeats"]),
     "compare and noise": (["--compare", "none,exp", "--noise", "sine"], ["--compare", "--noise"]),
     "all weights zero": (["--w-surface", "0", "--w-normal", "0", "--w-eikonal", "0",
-                          "--w-offsurface", "0"], ["weight"]),
+                          "--w-offsurface", "0", "--w-heat", "0"], ["weight"]),
     "negative seed": (["--seed", "-1"], ["--seed", ">= 0"]),
     "skip 1": (["--skip", "1"], ["--skip"]),
     "resolution too large": (["--resolution", "5000"], ["--resolution", "<= 1024"]),
@@ -161,7 +161,7 @@ def test_compare_variants_share_everything_but_the_compared_knob():
     variants = sp_sdf.parse_args(["x.xyz", "--compare", "none,exp,sine", "--alpha", "0.03"])[0]
     assert list(variants) == ["none", "exp", "sine"]
     assert [v.noise for v in variants.values()] == ["none", "exp", "sine"]
-    assert all(v.alpha == 0.03 and v.loss == "siren" for v in variants.values())
+    assert all(v.alpha == 0.03 and v.loss == "siren-heat" for v in variants.values())
     losses = sp_sdf.parse_args(["x.xyz", "--compare", "siren,hotspot,hotspot+exp"])[0]
     assert losses["hotspot+exp"].w_heat == 40 and losses["hotspot+exp"].noise == "exp"
     assert losses["hotspot"].w_heat == 40 and losses["siren"].w_heat == 0  # weights follow the loss

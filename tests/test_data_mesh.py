@@ -139,7 +139,7 @@ def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
     assert dist.mean() < 0.01 * diagonal and np.median(dist) < 0.005 * diagonal
     # the other outputs
     rows = (out / "losses.csv").read_text().splitlines()
-    assert rows[0] == "step,seconds,alpha,total,surface,normal,eikonal,offsurface"
+    assert rows[0] == "step,seconds,alpha,total,surface,normal,eikonal,heat"  # the default loss's terms
     assert len(rows) == 101
     last = [float(v) for v in rows[-1].split(",")]
     assert last[3] == pytest.approx(sum(last[4:]), rel=1e-5)

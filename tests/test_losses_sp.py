@@ -57,7 +57,7 @@ def test_loss_terms_use_the_weights_and_the_split(samples):
     on, normals, off = samples
     x = torch.cat([on, off])
     f, g = sphere(x, shift=0.1)
-    s = sp_sdf.Settings()  # siren weights 3e3, 1e2, 5, 1e2
+    s = sp_sdf.Settings(loss="siren")  # weights 3e3, 1e2, 5, 1e2
     terms = sp_sdf.loss_terms(s, f, g, normals, len(on))
     assert set(terms) == {"surface", "normal", "eikonal", "offsurface"}
     assert terms["surface"] == pytest.approx(3e3 * 0.1, rel=1e-5)
@@ -88,7 +88,7 @@ def test_hotspot_schedules_follow_the_official_config():
             assert w[name] == pytest.approx(official_schedule(t, values), rel=1e-12), (name, t)
         assert (w["surface"], w["normal"], w["offsurface"]) == (350, 0, 0)
     assert sp_sdf.loss_weights(0.9, s)["heat"] == pytest.approx(11.0)  # by hand: 20 - 18 / 2
-    siren = sp_sdf.Settings()  # no schedule: the weights of (6) throughout
+    siren = sp_sdf.Settings(loss="siren")  # no schedule: the weights of (6) throughout
     assert all(sp_sdf.loss_weights(t, siren)["eikonal"] == 5.0 for t in (0, 0.5, 0.99))
 
 
@@ -120,7 +120,7 @@ def test_importance_weights_give_the_box_mean(dim):
                         (lambda x: x.pow(2).sum(1) ** 2, dim / 5 + dim * (dim - 1) / 9)):
         assert (g(x) * w).mean() == pytest.approx(box_mean, rel=0.01)
         assert abs(g(x).mean() - box_mean) > 0.1 * box_mean
-    assert sp_sdf.offsurface_points(10, dim, sp_sdf.Settings(), "cpu")[1] is None  # uniform: no weights
+    assert sp_sdf.offsurface_points(10, dim, sp_sdf.Settings(loss="siren"), "cpu")[1] is None  # uniform: no weights
     # an odd batch: the weights follow the share actually drawn (round(2.5) = 2 of 5), not off_gaussian
     x, w = sp_sdf.offsurface_points(5, dim, s, "cpu")
     uniform, gauss = 2.0 ** -dim, torch.exp(-x.pow(2).sum(1) / (2 * 0.3 ** 2)) / (
@@ -243,7 +243,7 @@ class RecordingOptimizer:
         self.grads = [p.grad.clone() for p in self.params]
 
 
-@pytest.mark.parametrize("loss,alpha", [("siren", 0.0), ("siren", 0.05), ("hotspot", 0.05)])
+@pytest.mark.parametrize("loss,alpha", [("siren", 0.0), ("siren", 0.05), ("hotspot", 0.05), ("siren-heat", 0.05)])
 def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
     """The batch's loss (6)/(10) and its gradient, against the same batch written out
     by hand in one piece: means over its surface, off-surface and all points, with
@@ -291,3 +291,17 @@ def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
     assert whole == pytest.approx(terms, rel=1e-5)
     for a, b in zip(opt.grads, opt_whole.grads):
         assert torch.allclose(a, b, rtol=1e-4, atol=1e-6 * b.abs().max() + 1e-9)
+
+
+def test_the_default_loss_is_sirens_with_the_heat_term_for_the_offsurface_term():
+    """siren-heat: (6)'s surface, normal and eikonal terms as --loss siren has them, and in
+    place of (5) the heat term (9) with HotSpot's lambda, schedules and sampling."""
+    default, siren, hotspot = (sp_sdf.Settings(loss=name) for name in ("siren-heat", "siren", "hotspot"))
+    assert sp_sdf.Settings().loss == "siren-heat"
+    own = ("w_surface", "w_normal", "w_eikonal", "eikonal_ramp", "eikonal_hold", "noise", "alpha")
+    heat = ("w_heat", "heat_lambda", "heat_ramp", "heat_hold", "lambda_ramp", "lambda_hold", "off_gaussian")
+    assert [getattr(default, k) for k in own] == [getattr(siren, k) for k in own]
+    assert [getattr(default, k) for k in heat] == [getattr(hotspot, k) for k in heat]
+    x = torch.randn(8, 3)
+    terms = sp_sdf.loss_terms(default, x[:, 0], x, torch.nn.functional.normalize(x[:4], dim=1), 4)
+    assert set(terms) == {"surface", "normal", "eikonal", "heat"}
