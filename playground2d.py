@@ -142,7 +142,7 @@ def boundary_points(shape, n, seed=0):
 # The 2D shapes fill most of the box: from sp_sdf's small initial circle (radius 0.1) 300
 # steps leave their inside too shallow, so the plane starts from a circle of radius 0.5.
 SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=1000, iters=300, device="cpu",
-                init_radius=0.5)
+                init_radius=0.5, loss="siren")  # SIREN's losses (6), as in the report's experiments
 GRID = 256  # the exact and the learned field are compared on GRID x GRID points
 
 

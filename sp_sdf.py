@@ -2,11 +2,11 @@
 sp_sdf.py: fit a neural signed distance field (SDF) to a point cloud, in one file.
 
 The field is a multiresolution hash encoding [2] followed by a small MLP. It is
-trained with the four SIREN losses [3] (surface, normal, eikonal, off-surface) or
-with the HotSpot heat loss [4], and optionally with stochastic preconditioning
-(SP) [1]: during the first part of training the hash grid is queried at x + noise,
-which turns the optimisation of a sharp field into that of a blurred one. The
-surface is then extracted with marching cubes.
+trained with the SIREN losses [3] (surface, normal, eikonal, off-surface), the HotSpot
+heat loss [4], or by default SIREN's with the heat loss for the off-surface one, and
+with stochastic preconditioning (SP) [1]: during the first part of training the hash
+grid is queried at x + noise, which turns the optimisation of a sharp field into that
+of a blurred one. The surface is then extracted with marching cubes.
 
 Equation numbers (2)-(15) refer to the report this project reimplements
 ("Stochastic Preconditioning for Neural Field Optimization: An Experimental Study").
@@ -164,18 +164,20 @@ class Settings:
 # component's pdf), so its 20 is our 40. Eikonal 3, not 1: in 500 steps the inside spreads
 # from the small initial sphere along the eikonal term, and with 1 the bracket's far corners
 # break off. No SP: with it the cage's hollow fills (tutorial, section 8.3).
-# siren-heat, the default, is (6) with HotSpot's heat term for (5): (5) pushes f away from 0
+# siren-heat, the default, is (6) with HotSpot's heat term (HEAT_PART) for (5): (5) pushes f away from 0
 # on both sides of a false surface, so it cannot move one, and the cage's hollow keeps the
-# untrained sphere's inside; (9) is lowest where |f| is large, so it empties the hollow.
-SIREN = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0, noise="exp")
-HEAT = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0, lambda_hold=0.2,
-            off_gaussian=0.5)
+# untrained sphere's inside; (9) is lowest where |f| is large: with SP it empties the
+# hollow (tutorial, section 6).
+SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
+                  noise="exp")
+HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
+                 lambda_hold=0.2, off_gaussian=0.5)
 LOSS_PRESETS = {
-    "siren-heat": dict(**SIREN, **HEAT, w_offsurface=0.0),
-    "siren": dict(**SIREN, w_offsurface=1e2, w_heat=0.0, heat_lambda=15.0, heat_ramp=1.0, heat_hold=1.0,
+    "siren-heat": dict(**SIREN_PART, **HEAT_PART, w_offsurface=0.0),
+    "siren": dict(**SIREN_PART, w_offsurface=1e2, w_heat=0.0, heat_lambda=15.0, heat_ramp=1.0, heat_hold=1.0,
                   lambda_ramp=1.0, lambda_hold=1.0, off_gaussian=0.0),
-    "hotspot": dict(**HEAT, w_surface=350.0, w_normal=0.0, w_eikonal=3.0, eikonal_ramp=10.0, eikonal_hold=0.2,
-                    w_offsurface=0.0, noise="none"),
+    "hotspot": dict(**HEAT_PART, w_surface=350.0, w_normal=0.0, w_eikonal=3.0, eikonal_ramp=10.0,
+                    eikonal_hold=0.2, w_offsurface=0.0, noise="none"),
 }
 # SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a
 # third: in 500 steps of 10k points, at 2 % the hash grid fits the data locally at once and
@@ -946,12 +948,14 @@ def out_of_memory(s: Settings, device, dim=3):
 @torch.no_grad()
 def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
     """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z], for
-    marching cubes, which needs f itself only where it changes sign between neighbours.
+    marching cubes, which needs f itself only in the cubes where its sign changes.
 
     f is first computed on a coarse grid, every `block` points, so each point is within
     r = sqrt(3) block / 2 spacings of a coarse point c. If |grad f| <= L = lipschitz (the
-    eikonal loss (4) keeps it near 1) and |f(c)| > L (r + 1 spacing), f keeps c's sign there
-    and at the point's neighbours: the point takes f(c). The others are computed exactly."""
+    eikonal loss (4) keeps it near 1) and |f(c)| > L (r + sqrt(3)) spacings, f has c's sign
+    there and in every cube around the point: it takes f(c). So do the points whose c has
+    only neighbours of its own sign on the coarse grid, however steep f is. The others are
+    computed exactly (all of them for lipschitz = 0)."""
     device = next(field.parameters()).device
     res, spacing = resolution, 2 / (resolution - 1)
 
@@ -959,14 +963,18 @@ def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
         return torch.cat([field(index[i:i + chunk].float() * spacing - 1)
                           for i in range(0, len(index), chunk)])
 
-    values = torch.empty(res, res, res, device=device)
-    exact = torch.ones(res, res, res, dtype=torch.bool, device=device)
     if lipschitz > 0:
         coarse_axis = (torch.arange(-(-(res - 1) // block) + 1, device=device) * block).clamp(max=res - 1)
         coarse = f_at(torch.cartesian_prod(*[coarse_axis] * 3)).view((len(coarse_axis),) * 3)
+        positive = (coarse > 0).float()[None, None]
+        mixed = (F.max_pool3d(positive, 3, 1, 1) + F.max_pool3d(-positive, 3, 1, 1))[0, 0] > 0  # max > min
+        near = mixed | (coarse.abs() <= lipschitz * (block / 2 + 1) * math.sqrt(3) * spacing)
         nearest = (torch.arange(res, device=device) + block // 2) // block  # per axis
-        values = coarse[nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]]
-        exact = values.abs() <= lipschitz * (math.sqrt(3) * block / 2 + 1) * spacing
+        at = nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]
+        values, exact = coarse[at], near[at]
+    else:
+        values = torch.empty(res, res, res, device=device)
+        exact = torch.ones(res, res, res, dtype=torch.bool, device=device)
     for start in range(0, res, 16):  # a slab of x at a time: the index list stays small
         index = exact[start:start + 16].nonzero()
         index[:, 0] += start
@@ -1186,25 +1194,25 @@ def render_views(mesh, views, size=320, supersample=2, up="z", per_pixel=4, seed
     side = size * supersample  # pixels per side while rendering
     cameras = [camera(*view) for view in views]
     turn = lambda x: np.roll(x, 2 - "xyz".index(up), axis=1)  # axis `up` to z: a rotation, no mirror
-    corners = [turn(mesh.vertices) @ rotation[:2].T for rotation in cameras]  # (right, up) of each vertex
-    pixel = max(np.ptp(c, axis=0).max() for c in corners) / (0.92 * side)
-    points, face = trimesh.sample.sample_surface(mesh, int(per_pixel * mesh.area / pixel ** 2) + 1, seed=seed)
-    images = []
-    for rotation, c in zip(cameras, corners):
-        screen = turn(points) @ rotation.T  # right, up, towards the viewer
-        # the pixel of each sample, the picture centred; rows go down
-        column, row = ((screen[:, :2] - (c.min(0) + c.max(0)) / 2) / pixel * [1, -1] + side / 2).T
-        index = np.clip(row, 0, side - 1).astype(int) * side + np.clip(column, 0, side - 1).astype(int)
-        nearest = np.full(side * side, -np.inf)
-        np.maximum.at(nearest, index, screen[:, 2])
-        front = screen[:, 2] >= nearest[index]
-        normal = turn(mesh.face_normals[face[front]]) @ rotation.T
-        normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]  # a face seen from behind
-        value = np.full(side * side, np.nan)
-        value[index[front]] = 0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1)
-        rgb = np.where(np.isnan(value)[:, None], 1.0, np.nan_to_num(value)[:, None] * PREVIEW_COLOR)
-        images.append(rgb.reshape(size, supersample, size, supersample, 3).mean((1, 3)))
-    return images
+    projected = [turn(mesh.vertices) @ rotation[:2].T for rotation in cameras]  # (right, up)
+    pixel = max(np.ptp(p, axis=0).max() for p in projected) / (0.92 * side)
+    n = int(per_pixel * mesh.area / pixel ** 2) + 1
+    depth = np.full((len(views), side * side), -np.inf)
+    value = np.full((len(views), side * side), np.nan)
+    for start in range(0, n, 2 ** 20):  # a million samples at a time: memory stays small
+        points, face = trimesh.sample.sample_surface(mesh, min(2 ** 20, n - start), seed=seed + start)
+        for v, (rotation, p) in enumerate(zip(cameras, projected)):
+            screen = turn(points) @ rotation.T  # right, up, towards the viewer
+            # the pixel of each sample, the picture centred; rows go down
+            column, row = ((screen[:, :2] - (p.min(0) + p.max(0)) / 2) / pixel * [1, -1] + side / 2).T
+            index = np.clip(row, 0, side - 1).astype(int) * side + np.clip(column, 0, side - 1).astype(int)
+            np.maximum.at(depth[v], index, screen[:, 2])
+            front = screen[:, 2] >= depth[v, index]
+            normal = turn(mesh.face_normals[face[front]]) @ rotation.T
+            normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]  # a face seen from behind
+            value[v, index[front]] = 0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1)
+    rgb = np.where(np.isnan(value)[..., None], 1.0, np.nan_to_num(value)[..., None] * PREVIEW_COLOR)
+    return list(rgb.reshape(len(views), size, supersample, size, supersample, 3).mean((2, 4)))
 
 
 def camera(elevation, azimuth):
@@ -1353,16 +1361,18 @@ def make_parser():
     parser.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input (default: "
                                      "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
     parser.add_argument("--compare", type=comma_list, metavar="RUN,RUN",
-                        help="runs with the same seed and data, each an SP schedule (none,exp,sine), a "
-                             "loss (siren-heat,siren,hotspot) or both (siren+none); writes compare.md/png")
+                        help="runs with the same seed and data, each an SP schedule (none, exp, constant, "
+                             "sine), a loss (siren-heat, siren, hotspot) or both (siren+none); "
+                             "writes compare.md and compare.png")
     parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
                         help="cpu: the defaults below; paper: the official code's GPU size, "
                              + json.dumps(PAPER_PRESET) + " (default: cpu)")
     for setting in dataclasses.fields(Settings):
         meta, option = setting.metadata, "--" + setting.name.replace("_", "-")
         # a knob that a preset fills in (default None) names each preset's value in its help
-        help_text = meta["help"].replace("%", "%%") + ("" if setting.default is None
-                                                       else f" (default: {setting.default})")
+        default = setting.default
+        shown = f"{default:.4g}" if type(default) is float else default
+        help_text = meta["help"].replace("%", "%%") + ("" if default is None else f" (default: {shown})")
         if setting.type is bool:
             parser.add_argument(option, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
                                 help=help_text)
@@ -1379,21 +1389,28 @@ def parse_args(argv):
     args = vars(make_parser().parse_args(argv))
     input_path, out, gt, preset = args.pop("input"), args.pop("out"), args.pop("gt"), args.pop("preset")
     runs = args.pop("compare")
-    if runs is not None and (not runs or len(set(runs)) != len(runs)):
-        raise UserError(f"--compare: expected a comma-separated list without repeats, got {runs}")
+    if runs is not None and not runs:
+        raise UserError("--compare: expected a comma-separated list of runs, got none")
     knob_of = {name: knob_name for knob_name in ("noise", "loss")
                for name in Settings.__dataclass_fields__[knob_name].metadata["choices"]}
     paper = PAPER_PRESET if preset == "paper" else {}
-    variants = {}
+    variants, seen = {}, []
     for run_name in runs or ["run"]:
         change = {}
         for name in run_name.split("+") if runs else []:
-            if name not in knob_of:
-                raise UserError(f"--compare: {name!r} is neither an SP schedule "
+            knob_name = knob_of.get(name.strip())
+            if knob_name is None:
+                raise UserError(f"--compare: {name.strip()!r} is neither an SP schedule "
                                 f"({', '.join(SCHEDULE_PRESETS)}) nor a loss ({', '.join(LOSS_PRESETS)})")
-            if knob_of[name] in args:
-                raise UserError(f"--compare sets --{knob_of[name]} for each run: give one of them, not both")
-            change[knob_of[name]] = name
+            if knob_name in change:
+                raise UserError(f"--compare: {run_name!r} names two values of --{knob_name}")
+            if knob_name in args:
+                raise UserError(f"--compare: {run_name!r} sets --{knob_name}: give it there or as "
+                                f"--{knob_name}, not both")
+            change[knob_name] = name.strip()
+        if change in seen:
+            raise UserError(f"--compare: {run_name!r} repeats a run; expected a list without repeats")
+        seen.append(change)
         # the preset's SP belongs to its own schedule, not to another one, and not to
         # HotSpot, which runs without SP unless told
         hotspot = change.get("loss", args.get("loss")) == "hotspot"

@@ -28,13 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import sp_sdf  # noqa: E402
 
-C = "python sp_sdf.py shapes/creature.xyz"
-G = "python sp_sdf.py shapes/cage.xyz"
-K = "python sp_sdf.py shapes/knot.xyz"
-M = "python sp_sdf.py shapes/creature_gt.ply"  # a mesh: 250,000 points sampled from it
+# the report's experiments use SIREN's losses (6), --loss siren; the default is siren-heat
+C = "python sp_sdf.py shapes/creature.xyz --loss siren"
+G = "python sp_sdf.py shapes/cage.xyz --loss siren"
+H = "python sp_sdf.py shapes/cage.xyz --loss hotspot"
+K = "python sp_sdf.py shapes/knot.xyz --loss siren"
+M = "python sp_sdf.py shapes/creature_gt.ply --loss siren"  # a mesh: 250,000 points sampled from it
 O = "--out out/tutorial/"
 
-T = "python sp_sdf.py shapes/torus.xyz"
+T = "python sp_sdf.py shapes/torus.xyz --loss siren"
 REPORT_SP = "--alpha 0.02 --sp-frac 0.3333"  # the report's exp schedule
 
 EXPERIMENTS = {  # name: {panel label: command}
@@ -42,7 +44,13 @@ EXPERIMENTS = {  # name: {panel label: command}
         "report's SP, sphere 0.5": f"{T} {REPORT_SP} --init-radius 0.5 {O}torus-report",
         "report's SP, sphere 0.1": f"{T} {REPORT_SP} {O}torus-report-r01",
         "alpha 0.2 over half, sphere 0.5": f"{T} --init-radius 0.5 {O}torus-default-r05",
-        "default: alpha 0.2, sphere 0.1": f"{T} {O}torus-default",
+        "alpha 0.2 over half, sphere 0.1 (our SP)": f"{T} {O}torus-default",
+    },
+    "heat": {
+        "SIREN + SP": f"{G} {O}cage-exp",
+        "default (heat for off-surface) + SP": f"python sp_sdf.py shapes/cage.xyz {O}cage-default",
+        "default, no SP": f"python sp_sdf.py shapes/cage.xyz --noise none {O}cage-default-none",
+        "default, the report's SP": f"python sp_sdf.py shapes/cage.xyz {REPORT_SP} {O}cage-default-report",
     },
     "table1": {
         "baseline": f"{C} --noise none {O}creature-none",
@@ -61,17 +69,17 @@ EXPERIMENTS = {  # name: {panel label: command}
     "genus": {
         "SIREN": f"{G} --noise none {O}cage-none",
         "SIREN + SP": f"{G} {O}cage-exp",
-        "HotSpot": f"{G} --loss hotspot {O}cage-hotspot",
-        "HotSpot, heat / 16": f"{G} --loss hotspot --w-heat 2.5 {O}cage-hotspot-heat2.5",
-        "HotSpot + SP (exp)": f"{G} --loss hotspot --noise exp {O}cage-hotspot-exp",
-        "HotSpot + SP (sine)": f"{G} --loss hotspot --noise sine {O}cage-hotspot-sine",
+        "HotSpot": f"{H} {O}cage-hotspot",
+        "HotSpot, heat / 16": f"{H} --w-heat 2.5 {O}cage-hotspot-heat2.5",
+        "HotSpot + SP (exp)": f"{H} --noise exp {O}cage-hotspot-exp",
+        "HotSpot + SP (sine)": f"{H} --noise sine {O}cage-hotspot-sine",
     },
     "no-eikonal": {
-        "HotSpot": f"{G} --loss hotspot {O}cage-hotspot",
-        "no eikonal": f"{G} --loss hotspot --w-eikonal 0 {O}cage-noeik",
-        "heat x10": f"{G} --loss hotspot --w-eikonal 0 --w-heat 400 {O}cage-heat400",
-        "normal for eikonal": f"{G} --loss hotspot --w-eikonal 0 --w-normal 1 {O}cage-normal-not-eik",
-        "normal x100 for eikonal": f"{G} --loss hotspot --w-eikonal 0 --w-normal 100 "
+        "HotSpot": f"{H} {O}cage-hotspot",
+        "no eikonal": f"{H} --w-eikonal 0 {O}cage-noeik",
+        "heat x10": f"{H} --w-eikonal 0 --w-heat 400 {O}cage-heat400",
+        "normal for eikonal": f"{H} --w-eikonal 0 --w-normal 1 {O}cage-normal-not-eik",
+        "normal x100 for eikonal": f"{H} --w-eikonal 0 --w-normal 100 "
                                    f"{O}cage-normal100-not-eik",
     },
     "schedules": {

@@ -4,7 +4,7 @@
     python tests/bench.py metrics memory   # some of the parts: training grid metrics memory processes
 
 1. The training step of the default model (10k surface + 10k off-surface points,
-   SP on, siren loss) with sp_sdf's two fields: the fast one (FastSDFField, the
+   SP on, the default loss) with sp_sdf's two fields: the fast one (FastSDFField, the
    default) and the plain one (SDFField, --no-fast: a Python loop over the levels,
    nn.Linear layers, grad f by autograd with create_graph=True). Each runs in a
    process of its own, alternately, with the same batches; the script prints the

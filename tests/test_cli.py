@@ -56,6 +56,8 @@ BAD_OPTIONS = {
     "unknown compare pair": (["--compare", "hotspot+gauss"], ["--compare", "gauss"]),
     "empty compare": (["--compare", ","], ["--compare", "list"]),
     "repeated compare": (["--compare", "exp,exp"], ["--compare", "repeats"]),
+    "repeated compare pair": (["--compare", "hotspot+exp,exp+hotspot"], ["exp+hotspot", "repeats"]),
+    "two schedules in a run": (["--compare", "none,exp+sine"], ["exp+sine", "two values of --noise"]),
     "compare and noise": (["--compare", "none,exp", "--noise", "sine"], ["--compare", "--noise"]),
     "all weights zero": (["--w-surface", "0", "--w-normal", "0", "--w-eikonal", "0",
                           "--w-offsurface", "0", "--w-heat", "0"], ["weight"]),

@@ -103,14 +103,21 @@ def sphere_and_speck(x):
     return torch.minimum(a, b)
 
 
-@pytest.mark.parametrize("n", [64, 101])
-def test_grid_evaluated_near_the_surface_only_gives_the_same_mesh(n):
-    field = AnalyticField(sphere_and_speck)
+def steep_sphere(x):
+    """10 times the sphere's SDF: |grad f| = 10, beyond the Lipschitz bound 2 that
+    evaluate_grid assumes, which must still find the sphere where the signs change."""
+    return 10 * ((x - torch.tensor([-0.2, 0.1, 0.0])).norm(dim=-1) - 0.5)
+
+
+@pytest.mark.parametrize("sdf,n,pieces", [(sphere_and_speck, 64, 2), (sphere_and_speck, 101, 2),
+                                          (steep_sphere, 64, 1)])
+def test_grid_evaluated_near_the_surface_only_gives_the_same_mesh(sdf, n, pieces):
+    field = AnalyticField(sdf)
     band, full = sp_sdf.evaluate_grid(field, n), sp_sdf.evaluate_grid(field, n, lipschitz=0)
     axis = np.linspace(-1, 1, n)
     grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1)
-    exact = sphere_and_speck(torch.from_numpy(grid)).numpy()
-    assert np.allclose(full, exact, atol=1e-6)  # the whole grid, point by point
+    exact = sdf(torch.from_numpy(grid)).numpy()
+    assert np.allclose(full, exact, atol=1e-5)  # the whole grid, point by point (float32)
     clear = np.abs(exact) > 1e-6  # (some grid points lie on the sphere: f = 0 up to rounding)
     assert ((band > 0) == (exact > 0))[clear].all()  # the right sign everywhere
     near = np.abs(exact) < np.sqrt(3) / 2 * 4 * 2 / (n - 1)  # half a block's diagonal
@@ -119,7 +126,7 @@ def test_grid_evaluated_near_the_surface_only_gives_the_same_mesh(n):
     cloud = sp_sdf.PointCloud(np.zeros((1, 3), np.float32), None, np.zeros(3), 1.0)
     a, b = sp_sdf.extract_mesh(band, cloud), sp_sdf.extract_mesh(full, cloud)
     assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
-    assert sp_sdf.components(a) == 2  # the speck is there
+    assert sp_sdf.components(a) == pieces  # the speck is there
 
 
 FAST = ["--iters", "100", "--batch", "1500", "--levels", "6", "--log2-table", "14",

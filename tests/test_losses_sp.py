@@ -120,7 +120,8 @@ def test_importance_weights_give_the_box_mean(dim):
                         (lambda x: x.pow(2).sum(1) ** 2, dim / 5 + dim * (dim - 1) / 9)):
         assert (g(x) * w).mean() == pytest.approx(box_mean, rel=0.01)
         assert abs(g(x).mean() - box_mean) > 0.1 * box_mean
-    assert sp_sdf.offsurface_points(10, dim, sp_sdf.Settings(loss="siren"), "cpu")[1] is None  # uniform: no weights
+    uniform = sp_sdf.Settings(loss="siren")
+    assert sp_sdf.offsurface_points(10, dim, uniform, "cpu")[1] is None  # uniform: no weights
     # an odd batch: the weights follow the share actually drawn (round(2.5) = 2 of 5), not off_gaussian
     x, w = sp_sdf.offsurface_points(5, dim, s, "cpu")
     uniform, gauss = 2.0 ** -dim, torch.exp(-x.pow(2).sum(1) / (2 * 0.3 ** 2)) / (
@@ -243,7 +244,8 @@ class RecordingOptimizer:
         self.grads = [p.grad.clone() for p in self.params]
 
 
-@pytest.mark.parametrize("loss,alpha", [("siren", 0.0), ("siren", 0.05), ("hotspot", 0.05), ("siren-heat", 0.05)])
+@pytest.mark.parametrize("loss,alpha", [("siren", 0.0), ("siren", 0.05), ("hotspot", 0.05),
+                                        ("siren-heat", 0.05)])
 def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
     """The batch's loss (6)/(10) and its gradient, against the same batch written out
     by hand in one piece: means over its surface, off-surface and all points, with
