@@ -164,10 +164,10 @@ class Settings:
 # component's pdf), so its 20 is our 40. Eikonal 3, not 1: in 500 steps the inside spreads
 # from the small initial sphere along the eikonal term, and with 1 the bracket's far corners
 # break off. No SP: with it the cage's hollow fills (tutorial, section 8.3).
-# siren-heat, the default, is (6) with HotSpot's heat term (HEAT_PART) for (5): (5) pushes f away from 0
-# on both sides of a false surface, so it cannot move one, and the cage's hollow keeps the
-# untrained sphere's inside; (9) is lowest where |f| is large: with SP it empties the
-# hollow (tutorial, section 6).
+# siren-heat, the default, is (6) with HotSpot's heat term (HEAT_PART) for (5): (5) pushes
+# f away from 0 on both sides of a false surface, so it cannot move one, and the cage's
+# hollow keeps the untrained sphere's inside; (9) is lowest where |f| is large: with SP it
+# empties the hollow (tutorial, section 6).
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
                   noise="exp")
 HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
@@ -1196,19 +1196,22 @@ def render_views(mesh, views, size=320, supersample=2, up="z", per_pixel=4, seed
     turn = lambda x: np.roll(x, 2 - "xyz".index(up), axis=1)  # axis `up` to z: a rotation, no mirror
     projected = [turn(mesh.vertices) @ rotation[:2].T for rotation in cameras]  # (right, up)
     pixel = max(np.ptp(p, axis=0).max() for p in projected) / (0.92 * side)
+    middles = [(p.min(0) + p.max(0)) / 2 for p in projected]  # of each picture
+    face_normals = turn(mesh.face_normals)
     n = int(per_pixel * mesh.area / pixel ** 2) + 1
     depth = np.full((len(views), side * side), -np.inf)
     value = np.full((len(views), side * side), np.nan)
     for start in range(0, n, 2 ** 20):  # a million samples at a time: memory stays small
         points, face = trimesh.sample.sample_surface(mesh, min(2 ** 20, n - start), seed=seed + start)
-        for v, (rotation, p) in enumerate(zip(cameras, projected)):
-            screen = turn(points) @ rotation.T  # right, up, towards the viewer
+        points = turn(points)
+        for v, (rotation, middle) in enumerate(zip(cameras, middles)):
+            screen = points @ rotation.T  # right, up, towards the viewer
             # the pixel of each sample, the picture centred; rows go down
-            column, row = ((screen[:, :2] - (p.min(0) + p.max(0)) / 2) / pixel * [1, -1] + side / 2).T
+            column, row = ((screen[:, :2] - middle) / pixel * [1, -1] + side / 2).T
             index = np.clip(row, 0, side - 1).astype(int) * side + np.clip(column, 0, side - 1).astype(int)
             np.maximum.at(depth[v], index, screen[:, 2])
             front = screen[:, 2] >= depth[v, index]
-            normal = turn(mesh.face_normals[face[front]]) @ rotation.T
+            normal = face_normals[face[front]] @ rotation.T
             normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]  # a face seen from behind
             value[v, index[front]] = 0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1)
     rgb = np.where(np.isnan(value)[..., None], 1.0, np.nan_to_num(value)[..., None] * PREVIEW_COLOR)
@@ -1397,17 +1400,17 @@ def parse_args(argv):
     variants, seen = {}, []
     for run_name in runs or ["run"]:
         change = {}
-        for name in run_name.split("+") if runs else []:
-            knob_name = knob_of.get(name.strip())
+        for name in [part.strip() for part in run_name.split("+")] if runs else []:
+            knob_name = knob_of.get(name)
             if knob_name is None:
-                raise UserError(f"--compare: {name.strip()!r} is neither an SP schedule "
+                raise UserError(f"--compare: {name!r} is neither an SP schedule "
                                 f"({', '.join(SCHEDULE_PRESETS)}) nor a loss ({', '.join(LOSS_PRESETS)})")
             if knob_name in change:
                 raise UserError(f"--compare: {run_name!r} names two values of --{knob_name}")
             if knob_name in args:
                 raise UserError(f"--compare: {run_name!r} sets --{knob_name}: give it there or as "
                                 f"--{knob_name}, not both")
-            change[knob_name] = name.strip()
+            change[knob_name] = name
         if change in seen:
             raise UserError(f"--compare: {run_name!r} repeats a run; expected a list without repeats")
         seen.append(change)

@@ -30,8 +30,9 @@ import sp_sdf  # noqa: E402
 
 # the report's experiments use SIREN's losses (6), --loss siren; the default is siren-heat
 C = "python sp_sdf.py shapes/creature.xyz --loss siren"
-G = "python sp_sdf.py shapes/cage.xyz --loss siren"
-H = "python sp_sdf.py shapes/cage.xyz --loss hotspot"
+D = "python sp_sdf.py shapes/cage.xyz"  # the default loss
+G = f"{D} --loss siren"
+H = f"{D} --loss hotspot"
 K = "python sp_sdf.py shapes/knot.xyz --loss siren"
 M = "python sp_sdf.py shapes/creature_gt.ply --loss siren"  # a mesh: 250,000 points sampled from it
 O = "--out out/tutorial/"
@@ -48,9 +49,9 @@ EXPERIMENTS = {  # name: {panel label: command}
     },
     "heat": {
         "SIREN + SP": f"{G} {O}cage-exp",
-        "default (heat for off-surface) + SP": f"python sp_sdf.py shapes/cage.xyz {O}cage-default",
-        "default, no SP": f"python sp_sdf.py shapes/cage.xyz --noise none {O}cage-default-none",
-        "default, the report's SP": f"python sp_sdf.py shapes/cage.xyz {REPORT_SP} {O}cage-default-report",
+        "default (heat for off-surface) + SP": f"{D} {O}cage-default",
+        "default, no SP": f"{D} --noise none {O}cage-default-none",
+        "default, the report's SP": f"{D} {REPORT_SP} {O}cage-default-report",
     },
     "table1": {
         "baseline": f"{C} --noise none {O}creature-none",
