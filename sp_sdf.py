@@ -85,6 +85,9 @@ class Settings:
     w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first [hotspot 3, else 5]", ge=0)
     w_offsurface: float | None = knob(None, "weight of the off-surface loss (5) [siren 1e2, else 0]", ge=0)
     w_heat: float | None = knob(None, "weight of the heat loss (9) at first [siren 0, else 40]", ge=0)
+    normal_form: str = knob("cos", "the normal loss (3) as 1 - cos(grad f, n), SIREN's and the official "
+                                   "code's, or as 1 - grad f . n, the report's formula",
+                            choices=("cos", "dot"))
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, else 3]", gt=0)
     # HotSpot's schedules (its configs/hotspot_nie.toml): a value is held for the first
@@ -131,7 +134,8 @@ class Settings:
     activation: str = knob("softplus", "softplus (beta 100) or relu, (7)-(8)", choices=("softplus", "relu"))
     weight_norm: bool = knob(False, "weight normalisation, W = g V / |V|, of every layer (the official code)")
     # 0.1 as the official code: the smaller the untrained inside, the less there is to empty
-    init_radius: float = knob(0.1, "the untrained field is the SDF of a sphere of this radius", gt=0)
+    # (Softplus rounds the cone's tip, f(0) is about 0.11 - radius: at 0.1 no inside at all)
+    init_radius: float = knob(0.1, "the untrained field is about the SDF of a sphere of this radius", gt=0)
     # data and output
     input_noise: float = knob(0.0, "Gaussian noise added to the input, a fraction of the diagonal", ge=0)
     mesh_points: int = knob(250_000, "points sampled from a mesh input", ge=1)
@@ -161,12 +165,12 @@ class Settings:
 
 # The report's weights for (6); for (10) the official HotSpot code's (configs/hotspot_nie.toml)
 # but two. Heat 40: that code sums two estimates of the integral (9) (each sample over its own
-# component's pdf), so its 20 is our 40. Eikonal 3, not 1: in 500 steps the inside spreads
-# from the small initial sphere along the eikonal term, and with 1 the bracket's far corners
-# break off. No SP: with it the cage's hollow fills (tutorial, section 8.3).
+# component's pdf), so its 20 is our 40. Eikonal 3, not 1: in 500 steps the inside (which
+# the untrained field lacks) spreads from the data along the eikonal term, and with 1 the
+# bracket's far corners break off. No SP: with it the cage's hollow fills (tutorial, section 8.5).
 # siren-heat, the default, is (6) with HotSpot's heat term (HEAT_PART) for (5): (5) pushes
-# f away from 0 on both sides of a false surface, so it cannot move one, and the cage's
-# hollow keeps the untrained sphere's inside; (9) is lowest where |f| is large: with SP it
+# f away from 0 on both sides of a false surface, so it cannot move one, and a false inside
+# that forms in the cage's hollow stays; (9) is lowest where |f| is large: with SP it
 # empties the hollow (tutorial, section 6).
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
                   noise="exp")
@@ -181,8 +185,8 @@ LOSS_PRESETS = {
 }
 # SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a
 # third: in 500 steps of 10k points, at 2 % the hash grid fits the data locally at once and
-# keeps the untrained sphere's inside as a false surface; at 20 % the MLP fits the coarse
-# shape first (tutorial, section 6). constant and sine keep the report's values.
+# a false inside forms in the holes and hollows the shape surrounds; at 20 % the MLP fits
+# the coarse shape first (tutorial, section 6). constant and sine keep the report's values.
 SCHEDULE_PRESETS = {
     "none": dict(alpha=0.0, sp_frac=0.0),
     "exp": dict(alpha=0.2, sp_frac=0.5),
@@ -426,7 +430,8 @@ class SDFField(nn.Module):
     def geometric_init(self, radius):
         """SAL/IDR initialisation: hidden weights N(0, 2/width) and a last layer of mean
         sqrt(pi/width) make a ReLU-like MLP compute |x| in expectation, the bias -radius
-        a sphere's SDF. The encoding's inputs start at weight 0: the grid adds detail later."""
+        a sphere's SDF; Softplus(beta=100) rounds the tip, so at width 64 f(0) is about
+        0.11 - radius. The encoding's inputs start at weight 0: the grid adds detail later."""
         for layer in self.hidden:
             nn.init.normal_(layer.weight, 0.0, math.sqrt(2 / layer.out_features))
             nn.init.zeros_(layer.bias)
@@ -654,9 +659,12 @@ def surface_loss(f_surface):
     return f_surface.abs().mean()
 
 
-def normal_loss(grad_surface, normals):
-    """(3): the gradient points along the normal. We use the cosine, as SIREN does,
-    so that this term constrains the direction and leaves the length to (4)."""
+def normal_loss(grad_surface, normals, form="cos"):
+    """(3): the gradient points along the normal. By default the cosine, as SIREN does,
+    so that this term constrains the direction and leaves the length to (4); "dot" is
+    (3) as written, which also rewards |grad f| > 1 along n."""
+    if form == "dot":
+        return (1 - (grad_surface * normals).sum(-1)).mean()
     return (1 - F.cosine_similarity(grad_surface, normals, dim=-1)).mean()
 
 
@@ -715,7 +723,7 @@ def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=Non
         offsurface=n_off / batch, heat=n_off / batch)
     f_off, grad_off = f[n_surface:], grad[n_surface:]
     compute = dict(surface=lambda: surface_loss(f[:n_surface]),
-                   normal=lambda: normal_loss(grad[:n_surface], normals),
+                   normal=lambda: normal_loss(grad[:n_surface], normals, s.normal_form),
                    eikonal=lambda: eikonal_loss(grad),
                    offsurface=lambda: offsurface_loss(f_off, s.gamma),
                    heat=lambda: heat_loss(f_off, grad_off, weights["lambda"], importance))

@@ -1,135 +1,285 @@
 """
-figures/make_figures.py: rerun every experiment of tutorial.md and redraw its figures.
+figures/make_figures.py: rerun every experiment of tutorial.md and redraw its figures and tables.
 
-    python figures/make_figures.py            # everything: about 90 minutes on a 2-core CPU
-    python figures/make_figures.py --only sine
+    python figures/make_figures.py --data ../shared/data   # everything: about 40 minutes on 2 cores
+    python figures/make_figures.py --only sine             # one experiment
+    python figures/make_figures.py --quick --out /tmp/q    # all of it in miniature: minutes
 
-Each experiment is a list of sp_sdf.py command lines, the very ones tutorial.md shows.
-Every command writes its own folder under out/tutorial/; a folder whose settings.json
-matches what its command asks for today is reused (delete out/tutorial/ to rerun all).
-Then, per experiment, one figure in figures/ (each run's mesh and its total loss: sp_sdf's
-plot_compare) and one Markdown table, written into tutorial.md between the markers
-<!-- table NAME --> and <!-- end -->. playground2d.py's tour is run the same way, its
-pictures copied into figures/ and its metrics split into the tutorial's 2D tables.
+Each experiment is a list of sp_sdf.py command lines, the very ones tutorial.md shows, and
+a list of the report's findings, each checked against our runs by a stated rule. `$DATA` in a
+command is the folder of the report's meshes (--data); an experiment whose mesh is not there
+is skipped with a message, and its tables stay as they were. Every command writes its own
+folder under out/tutorial/; a folder whose settings.json matches what its command asks for
+today, and is newer than its input, is reused (delete out/tutorial/ to rerun all). Then, per
+experiment, one figure (each run's mesh and its total loss: sp_sdf's plot_compare) and two
+Markdown tables, its runs and the report's findings beside ours, written into tutorial.md
+between the markers <!-- table NAME --> and <!-- end --> from figures/results.json, which
+holds every number. The figures of the report's meshes go to out/tutorial/figures/, not
+into figures/: the meshes are not ours to distribute, and neither are pictures of them.
+playground2d.py's tour runs last, its pictures copied into figures/ and its metrics split
+into the tutorial's 2D tables.
+
+--quick runs every command with 2 steps of 256 points that barely move the field (a sphere
+of radius 0.5), meshed on a 24^3 grid, into --out (its figures/, tutorial.md and
+out/tutorial/): it checks that everything runs, not what comes out.
 """
+import contextlib
 import csv
 import dataclasses
 import json
 import re
 import shlex
-import subprocess
+import shutil
 import sys
 from pathlib import Path
 
 import numpy as np
 import trimesh
+from tqdm import tqdm
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import sp_sdf  # noqa: E402
+import playground2d  # noqa: E402
 
-# the report's experiments use SIREN's losses (6), --loss siren; the default is siren-heat
-C = "python sp_sdf.py shapes/creature.xyz --loss siren"
-D = "python sp_sdf.py shapes/cage.xyz"  # the default loss
-G = f"{D} --loss siren"
-H = f"{D} --loss hotspot"
-K = "python sp_sdf.py shapes/knot.xyz --loss siren"
-M = "python sp_sdf.py shapes/creature_gt.ply --loss siren"  # a mesh: 250,000 points sampled from it
-O = "--out out/tutorial/"
+# The report's experiments use SIREN's losses (6), --loss siren, and its SP: exp from alpha
+# 0.02 over the first third; our default SP (0.2 over half) is shown beside it where it differs.
+SIREN = "--loss siren"
+RSP = "--alpha 0.02 --sp-frac 0.3333"
+OUT = "--out out/tutorial/"
+ARM = f"python sp_sdf.py $DATA/armadillo.obj {SIREN}"
+COW = f"python sp_sdf.py $DATA/cow.obj {SIREN}"
+DOG = f"python sp_sdf.py $DATA/robotdog.obj {SIREN}"
+BUNNY = f"python sp_sdf.py $DATA/stanford-bunny.obj {SIREN} --input-noise 0.01"
+CREATURE = f"python sp_sdf.py shapes/creature.xyz {SIREN}"
+STRETCHED_MESH = "out/tutorial/creature-stretched.ply"  # the catstretch's stand-in:
+STRETCH = 2.0  # the creature's mesh, twice as long
+STRETCHED = f"python sp_sdf.py {STRETCHED_MESH} {SIREN}"
+CAGE = "python sp_sdf.py shapes/cage.xyz"  # the default loss
+HOT = f"{CAGE} --loss hotspot"
+TORUS = f"python sp_sdf.py shapes/torus.xyz {SIREN}"
 
-T = "python sp_sdf.py shapes/torus.xyz --loss siren"
-REPORT_SP = "--alpha 0.02 --sp-frac 0.3333"  # the report's exp schedule
-
-EXPERIMENTS = {  # name: {panel label: command}
-    "defaults": {
-        "report's SP, sphere 0.5": f"{T} {REPORT_SP} --init-radius 0.5 {O}torus-report",
-        "report's SP, sphere 0.1": f"{T} {REPORT_SP} {O}torus-report-r01",
-        "alpha 0.2 over half, sphere 0.5": f"{T} --init-radius 0.5 {O}torus-default-r05",
-        "alpha 0.2 over half, sphere 0.1 (our SP)": f"{T} {O}torus-default",
-    },
-    "heat": {
-        "SIREN + SP": f"{G} {O}cage-exp",
-        "default (heat for off-surface) + SP": f"{D} {O}cage-default",
-        "default, no SP": f"{D} --noise none {O}cage-default-none",
-        "default, the report's SP": f"{D} {REPORT_SP} {O}cage-default-report",
-    },
-    "table1": {
-        "baseline": f"{C} --noise none {O}creature-none",
-        "SP (exp)": f"{C} {O}creature-exp",
-        "normal x100": f"{C} --noise none --w-normal 1e4 {O}creature-normal1e4",
-        "SP, sphere r 0.3": f"{C} --init-radius 0.3 {O}creature-exp-r03",
-    },
-    "activation": {
-        "Softplus": f"{C} --noise none {O}creature-none",
-        "Softplus + SP": f"{C} {O}creature-exp",
-        "ReLU": f"{C} --noise none --activation relu {O}creature-relu-none",
-        "ReLU + SP": f"{C} --activation relu {O}creature-relu-exp",
-        "Softplus + SP, seed 1": f"{C} --seed 1 {O}creature-exp-seed1",
-        "ReLU + SP, seed 1": f"{C} --activation relu --seed 1 {O}creature-relu-exp-seed1",
-    },
-    "genus": {
-        "SIREN": f"{G} --noise none {O}cage-none",
-        "SIREN + SP": f"{G} {O}cage-exp",
-        "HotSpot": f"{H} {O}cage-hotspot",
-        "HotSpot, heat / 16": f"{H} --w-heat 2.5 {O}cage-hotspot-heat2.5",
-        "HotSpot + SP (exp)": f"{H} --noise exp {O}cage-hotspot-exp",
-        "HotSpot + SP (sine)": f"{H} --noise sine {O}cage-hotspot-sine",
-    },
-    "no-eikonal": {
-        "HotSpot": f"{H} {O}cage-hotspot",
-        "no eikonal": f"{H} --w-eikonal 0 {O}cage-noeik",
-        "heat x10": f"{H} --w-eikonal 0 --w-heat 400 {O}cage-heat400",
-        "normal for eikonal": f"{H} --w-eikonal 0 --w-normal 1 {O}cage-normal-not-eik",
-        "normal x100 for eikonal": f"{H} --w-eikonal 0 --w-normal 100 "
-                                   f"{O}cage-normal100-not-eik",
-    },
-    "schedules": {
-        "baseline": f"{C} --noise none {O}creature-none",
-        "exp, 1/3": f"{C} {O}creature-exp",
-        "constant, 1/3": f"{C} --noise constant {O}creature-constant",
-        "long decay, 0.8": f"{C} --sp-frac 0.8 {O}creature-exp-long",
-        "short decay, 0.2": f"{C} --sp-frac 0.2 {O}creature-exp-short",
-    },
-    "alpha": {
-        "baseline": f"{K} --noise none {O}knot-none",
-        "alpha 0.02": f"{K} {O}knot-exp",
-        "alpha 0.04": f"{K} --alpha 0.04 {O}knot-alpha04",
-    },
-    "sine": {
-        "baseline": f"{C} --noise none {O}creature-none",
-        "SP (exp)": f"{C} {O}creature-exp",
-        "SP (sine)": f"{C} --noise sine {O}creature-sine",
-    },
-    "noisy": {
-        "baseline": f"{C} --noise none --input-noise 0.01 {O}creature-noisy-none",
-        "SP (exp)": f"{C} --input-noise 0.01 {O}creature-noisy-exp",
-        "SP, finest 256": f"{C} --input-noise 0.01 --finest-res 256 {O}creature-noisy-exp-256",
-        "knot, SP": f"{K} --input-noise 0.01 {O}knot-noisy-exp",
-        "baseline, 250k points": f"{M} --noise none --input-noise 0.01 {O}creature-mesh-noisy-none",
-        "SP, 250k points": f"{M} --input-noise 0.01 {O}creature-mesh-noisy-exp",
-    },
+EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report": [finding, ...]}
+    # A finding: (the report's words, its numbers, metric, run a, "<" or ">" or "~", run b):
+    # ours agrees when a's metric is below (above) b's, or, for "~", within a factor 1.5.
+    "defaults": dict(title="6 the torus: our SP", runs={
+        "the report's SP": f"{TORUS} {RSP} {OUT}torus-report-r01",
+        "our SP": f"{TORUS} {OUT}torus-default",
+    }, report=[]),
+    "heat": dict(title="6 the cage: the default loss", runs={
+        "SIREN + our SP": f"{CAGE} {SIREN} {OUT}cage-exp",
+        "default (heat for off-surface) + our SP": f"{CAGE} {OUT}cage-default",
+        "default, no SP": f"{CAGE} --noise none {OUT}cage-default-none",
+        "default, the report's SP": f"{CAGE} {RSP} {OUT}cage-default-report",
+    }, report=[]),
+    "table1": dict(title="8.1 armadillo: Table 1, Figs. 2-3", runs={
+        "baseline": f"{ARM} --noise none {OUT}armadillo-none",
+        "SP": f"{ARM} {RSP} {OUT}armadillo-sp",
+        "our SP": f"{ARM} {OUT}armadillo-our-sp",
+        "normal x100": f"{ARM} --noise none --w-normal 1e4 {OUT}armadillo-normal1e4",
+        "surface x10": f"{ARM} --noise none --w-surface 3e4 {OUT}armadillo-surface3e4",
+        "eikonal x10": f"{ARM} --noise none --w-eikonal 50 {OUT}armadillo-eikonal50",
+        "off-surface x10": f"{ARM} --noise none --w-offsurface 1e3 {OUT}armadillo-offsurface1e3",
+        "baseline, normal loss 1 - grad f . n": f"{ARM} --noise none --normal-form dot --resolution 64 "
+                                                f"{OUT}armadillo-none-dot",
+    }, report=[
+        ("SP lowers Chamfer", "0.000501 / 0.003977", "chamfer", "SP", "<", "baseline"),
+        ("SP lowers Hausdorff", "0.0382 / 0.292", "hausdorff", "SP", "<", "baseline"),
+        ("SP raises IoU", "0.283 / 0.0667", "iou", "SP", ">", "baseline"),
+        ("normal x100 does about as well as SP (Chamfer)", "0.000485 / 0.000501", "chamfer",
+         "normal x100", "~", "SP"),
+        ("the other weights x10 do much worse than normal x100", "(pictures)", "chamfer",
+         "surface x10", ">", "normal x100"),
+        ("...", "(pictures)", "chamfer", "eikonal x10", ">", "normal x100"),
+        ("...", "(pictures)", "chamfer", "off-surface x10", ">", "normal x100"),
+        ("Fig. 3: the baseline's loss falls faster at first", "(curves)", "early", "baseline", "<", "SP"),
+        ("Fig. 3: SP's loss ends below the baseline's", "(curves)", "total", "SP", "<", "baseline"),
+    ]),
+    # the report's dragon and lucy are not at hand: the creature's thin parts stand in
+    "tail": dict(title="8.2 the creature for the dragon and lucy: Figs. 4-5", runs={
+        "baseline": f"{CREATURE} --noise none {OUT}creature-none",
+        "SP": f"{CREATURE} {RSP} {OUT}creature-sp",
+        "our SP": f"{CREATURE} {OUT}creature-exp",
+    }, report=[
+        ("Figs. 4-5: SP removes artifacts (Chamfer)", "(pictures)", "chamfer", "SP", "<", "baseline"),
+        ("... and false pieces", "(pictures)", "components", "SP", "<", "baseline"),
+    ]),
+    "noisy": dict(title="8.3 the noisy bunny: Fig. 6", runs={
+        "baseline": f"{BUNNY} --noise none {OUT}bunny-noisy-none",
+        "SP": f"{BUNNY} {RSP} {OUT}bunny-noisy-sp",
+    }, report=[
+        ("Fig. 6: SP removes the baseline's artifact (Hausdorff)", "(pictures)", "hausdorff", "SP", "<",
+         "baseline"),
+        ("... and its Chamfer", "(pictures)", "chamfer", "SP", "<", "baseline"),
+    ]),
+    "activation": dict(title="8.4 the robot dog: Fig. 7", runs={
+        "Softplus": f"{DOG} --noise none {OUT}robotdog-none",
+        "Softplus + SP": f"{DOG} {RSP} {OUT}robotdog-sp",
+        "ReLU": f"{DOG} --noise none --activation relu {OUT}robotdog-relu-none",
+        "ReLU + SP": f"{DOG} {RSP} --activation relu {OUT}robotdog-relu-sp",
+    }, report=[
+        ("Fig. 7: ReLU does worse than Softplus (Chamfer)", "(pictures)", "chamfer", "ReLU", ">",
+         "Softplus"),
+        ("... also with SP", "(pictures)", "chamfer", "ReLU + SP", ">", "Softplus + SP"),
+    ]),
+    "genus": dict(title="8.5 the cage for the vbunny: Table 2, Fig. 8", runs={
+        "SIREN": f"{CAGE} {SIREN} --noise none {OUT}cage-none",
+        "SIREN + SP": f"{CAGE} {SIREN} {RSP} {OUT}cage-sp",
+        "SIREN + our SP": f"{CAGE} {SIREN} {OUT}cage-exp",
+        "HotSpot": f"{HOT} {OUT}cage-hotspot",
+        "HotSpot, 1000 steps": f"{HOT} --iters 1000 {OUT}cage-hotspot-1000",
+        "HotSpot + our SP": f"{HOT} --noise exp {OUT}cage-hotspot-exp",
+    }, report=[
+        ("SP raises IoU", "0.248 / 0.144", "iou", "SIREN + SP", ">", "SIREN"),
+        ("... and Chamfer", "0.000572 / 0.000422", "chamfer", "SIREN + SP", ">", "SIREN"),
+        ("... and lowers Hausdorff a little", "0.0797 / 0.0840", "hausdorff", "SIREN + SP", "<", "SIREN"),
+        ("HotSpot at 1k steps: IoU above SP's", "0.280 / 0.248", "iou", "HotSpot, 1000 steps", ">",
+         "SIREN + SP"),
+        ("HotSpot at 10k steps (ours: 1000): Chamfer below SP's", "0.000102 / 0.000572", "chamfer",
+         "HotSpot, 1000 steps", "<", "SIREN + SP"),
+        ("more steps help HotSpot (Chamfer; 10k against 1k)", "0.000102 / 0.000854", "chamfer",
+         "HotSpot, 1000 steps", "<", "HotSpot"),
+    ]),
+    "no-eikonal": dict(title="8.6 the cage: Fig. 9", runs={
+        "HotSpot": f"{HOT} {OUT}cage-hotspot",
+        "no eikonal": f"{HOT} --w-eikonal 0 {OUT}cage-noeik",
+        "heat x10": f"{HOT} --w-eikonal 0 --w-heat 400 {OUT}cage-heat400",
+        "normal for eikonal": f"{HOT} --w-eikonal 0 --w-normal 100 {OUT}cage-normal100-not-eik",
+    }, report=[
+        ("Fig. 9: without the eikonal term the fit is poor", "(pictures)", "chamfer", "no eikonal", ">",
+         "HotSpot"),
+        ("... also with the heat weight x10", "(pictures)", "chamfer", "heat x10", ">", "HotSpot"),
+        ("the normal term in its place is on par with HotSpot", "(pictures)", "chamfer",
+         "normal for eikonal", "~", "HotSpot"),
+    ]),
+    "schedules": dict(title="8.7 the cow: Fig. 10", runs={
+        "baseline": f"{COW} --noise none {OUT}cow-none",
+        "exp, 1/3": f"{COW} {RSP} {OUT}cow-sp",
+        "constant, 1/3": f"{COW} --noise constant {OUT}cow-constant",
+        "long decay, 0.8": f"{COW} --alpha 0.02 --sp-frac 0.8 {OUT}cow-sp-long",
+        "short decay, 0.2": f"{COW} --alpha 0.02 --sp-frac 0.2 {OUT}cow-sp-short",
+    }, report=[
+        ("Fig. 10: constant removes the baseline's artifacts (Hausdorff)", "(pictures)", "hausdorff",
+         "constant, 1/3", "<", "baseline"),
+        ("... long decay too", "(pictures)", "hausdorff", "long decay, 0.8", "<", "baseline"),
+        ("... short decay too", "(pictures)", "hausdorff", "short decay, 0.2", "<", "baseline"),
+        ("short decay is a little worse (its tail): Chamfer against constant", "(pictures)", "chamfer",
+         "short decay, 0.2", ">", "constant, 1/3"),
+        ("... against long decay", "(pictures)", "chamfer", "short decay, 0.2", ">", "long decay, 0.8"),
+    ]),
+    "alpha": dict(title="8.8 the stretched creature: Fig. 11", runs={
+        "baseline": f"{STRETCHED} --noise none {OUT}stretched-none",
+        "alpha 0.02": f"{STRETCHED} {RSP} {OUT}stretched-sp",
+        "alpha 0.04": f"{STRETCHED} --alpha 0.04 --sp-frac 0.3333 {OUT}stretched-alpha04",
+    }, report=[
+        ("Fig. 11: alpha 0.04 does a little worse than 0.02 (Chamfer)", "(pictures)", "chamfer",
+         "alpha 0.04", ">", "alpha 0.02"),
+        ("... with more artifacts (pieces)", "(pictures)", "components", "alpha 0.04", ">", "alpha 0.02"),
+    ]),
+    "sine": dict(title="8.9 the stretched creature: Table 3, Fig. 12", runs={
+        "baseline": f"{STRETCHED} --noise none {OUT}stretched-none",
+        "SP (exp)": f"{STRETCHED} {RSP} {OUT}stretched-sp",
+        "SP (sine)": f"{STRETCHED} --noise sine {OUT}stretched-sine",
+    }, report=[
+        ("Table 3: exp's total loss is below the baseline's", "3.53 / 4.63", "total", "SP (exp)", "<",
+         "baseline"),
+        ("sine's total loss is below exp's", "2.61 / 3.53", "total", "SP (sine)", "<", "SP (exp)"),
+        ("exp's surface loss is below the baseline's", "1.53 / 2.41", "surface", "SP (exp)", "<",
+         "baseline"),
+        ("sine's surface loss is below exp's", "0.83 / 1.53", "surface", "SP (sine)", "<", "SP (exp)"),
+        ("exp's normal loss is above the baseline's", "0.49 / 0.33", "normal", "SP (exp)", ">", "baseline"),
+        ("sine's normal loss is above exp's", "0.67 / 0.49", "normal", "SP (sine)", ">", "SP (exp)"),
+        ("Fig. 12: sine removes artifacts exp leaves (Chamfer)", "(pictures)", "chamfer", "SP (sine)", "<",
+         "SP (exp)"),
+    ]),
 }
 PLAYGROUND = "python playground2d.py --out out/tutorial/playground2d"
+# --quick: tiny runs whose field stays the initial sphere, made large enough for a 24^3 grid
+QUICK = ["--iters", "2", "--batch", "256", "--lr", "1e-9", "--lr-table", "1e-9", "--init-radius", "0.5",
+         "--resolution", "24", "--samples", "2000", "--mesh-points", "4000"]
 FINAL_STEPS = 50  # the tables' losses: the mean of the last 50 steps (one step's is noisy)
+RESULTS = "figures/results.json"
 
 
-def out_dir(command):
-    argv = shlex.split(command)
-    return ROOT / argv[argv.index("--out") + 1]
+@dataclasses.dataclass
+class Place:
+    """Where a run of make_figures reads and writes: `root` holds figures/, tutorial.md and
+    out/tutorial/ (the repository, or --out); `data` is $DATA."""
+    root: Path
+    data: Path
+    quick: bool = False
+
+    def argv(self, command):
+        """The command's arguments for sp_sdf.main(), its paths made absolute."""
+        argv = [a.replace("$DATA", str(self.data)) for a in shlex.split(command)[2:]]
+        argv[0] = str(self.root / argv[0]) if argv[0].startswith("out/") else str(ROOT / argv[0])
+        at = argv.index("--out") + 1
+        argv[at] = str(self.root / argv[at])
+        return argv + (QUICK if self.quick else [])
+
+    def folder(self, command):
+        argv = self.argv(command)
+        return Path(argv[argv.index("--out") + 1])
+
+    def figure(self, name):
+        """Figures of shipped shapes go to figures/, those of the report's meshes elsewhere."""
+        return self.root / ("out/tutorial/figures" if needs_data(name) else "figures") / f"{name}.png"
 
 
-def is_current(command):
-    """Did this command already run with the settings it asks for today?"""
-    folder, argv = out_dir(command), shlex.split(command)[2:]
-    variants, inp, _, _ = sp_sdf.parse_args(argv)
-    wanted = dict(input=inp, **dataclasses.asdict(variants["run"]))
-    done = folder / "settings.json", folder / "metrics.json", folder / "mesh.ply"
-    return all(p.is_file() for p in done) and json.loads(done[0].read_text()) == wanted
+def meshes_of(name):
+    """The report's meshes ($DATA/...) that the experiment's commands read."""
+    return sorted({m for c in EXPERIMENTS[name]["runs"].values() for m in re.findall(r"\$DATA/(\S+)", c)})
 
 
-def execute(command):
-    print(f"$ {command}", flush=True)
-    subprocess.run([sys.executable, *shlex.split(command)[1:]], cwd=ROOT, check=True)
+def needs_data(name):
+    return bool(meshes_of(name))
+
+
+def stretched_creature(place):
+    """The catstretch's stand-in: the creature's mesh STRETCH times longer along x."""
+    path = place.root / STRETCHED_MESH
+    mesh = trimesh.load(ROOT / "shapes/creature_gt.ply", process=False)
+    mesh.apply_scale([STRETCH, 1.0, 1.0])
+    ply = trimesh.exchange.ply.export_ply(mesh)
+    if not path.is_file() or path.read_bytes() != ply:  # else its runs stay current
+        path.parent.mkdir(parents=True, exist_ok=True)
+        sp_sdf.write_atomic(path, lambda tmp: Path(tmp).write_bytes(ply))
+
+
+def settings_of(command, place):
+    """The settings the command asks for today, as its settings.json holds them."""
+    variants, inp, _, _ = sp_sdf.parse_args(place.argv(command))
+    return dict(input=inp, **dataclasses.asdict(variants["run"]))
+
+
+def is_current(command, place):
+    """Did this command run, to the end, with today's settings, after its input last changed?"""
+    folder = place.folder(command)
+    settings, metrics, mesh = folder / "settings.json", folder / "metrics.json", folder / "mesh.ply"
+    if not all(p.is_file() for p in (settings, metrics, mesh)):
+        return False
+    wanted = settings_of(command, place)
+    return (json.loads(settings.read_text()) == wanted
+            and settings.stat().st_mtime >= Path(wanted["input"]).stat().st_mtime)
+
+
+def execute(command, place):
+    """sp_sdf.py's command line, run in this process; its output goes to log.txt in its folder.
+    The previous run's outputs go first, so that a run cut short leaves nothing current."""
+    folder = place.folder(command)
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in sp_sdf.OUTPUT_FILES:
+        (folder / name).unlink(missing_ok=True)
+    with open(folder / "log.txt", "w") as log, contextlib.redirect_stdout(log), \
+            contextlib.redirect_stderr(log):
+        try:
+            sp_sdf.main(place.argv(command))
+            status = 0
+        except SystemExit as e:
+            status = e.code
+    if status:
+        last = (folder / "log.txt").read_text().strip().splitlines()[-1:] or [""]
+        raise sp_sdf.UserError(f"{command} failed: {last[0]}")
 
 
 def final_losses(rows):
@@ -138,60 +288,142 @@ def final_losses(rows):
             if k in last[0]}
 
 
-def table(runs):
-    """Metrics, the final losses and, for SP, the sum of alpha over the steps: how much
-    noise the run saw in all (alpha 0.02 for 100 steps: 2)."""
-    lines = ["| run | Chamfer | Hausdorff | IoU | components | sum of alpha | loss (6)/(10) | surface "
-             "| normal | train s |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for label, (metrics, rows) in runs.items():
-        loss = final_losses(rows)
-        cells = [f"{metrics['chamfer']:.4g}", f"{metrics['hausdorff']:.3g}", f"{metrics['iou']:.3f}",
-                 str(metrics["components"]), f"{sum(float(r['alpha']) for r in rows):.3g}"]
-        cells += [f"{loss[k]:.3g}" if k in loss else "-" for k in ("total", "surface", "normal")]
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {metrics['train_seconds']:.0f} |")
+def early_loss(rows):
+    """The median total loss over the second tenth of training (Fig. 3's early part)."""
+    n = len(rows)
+    return float(np.median([float(r["total"]) for r in rows[n // 10:max(n // 5, n // 10 + 1)]]))
+
+
+def result(command, place):
+    """What the tables need from one run: its metrics, final losses and sum of alpha."""
+    folder = place.folder(command)
+    with open(folder / "losses.csv") as f:
+        rows = list(csv.DictReader(f))
+    settings = json.loads((folder / "settings.json").read_text())
+    del settings["input"]  # a path on this machine
+    return dict(command=command, **json.loads((folder / "metrics.json").read_text()),
+                **final_losses(rows), early=early_loss(rows),
+                sum_alpha=sum(float(r["alpha"]) for r in rows), settings=settings)
+
+
+def options(command):
+    """What a run sets beyond the defaults: its command without the script, input and --out."""
+    argv = shlex.split(command)[3:]
+    at = argv.index("--out")
+    return " ".join(argv[:at] + argv[at + 2:])
+
+
+def runs_table(runs):
+    """The runs' settings, metrics, final losses and, for SP, the sum of alpha over the steps:
+    how much noise the run saw in all (alpha 0.02 for 100 steps: 2)."""
+    lines = ["| run | options | Chamfer | Hausdorff | IoU | pieces | sum of alpha | total loss | surface "
+             "| normal | train s |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for label, r in runs.items():
+        changed = options(r["command"])
+        cells = [f"`{changed}`" if changed else "the defaults", f"{r['chamfer']:.4g}", f"{r['hausdorff']:.3g}",
+                 f"{r['iou']:.3f}", str(r["components"]), f"{r['sum_alpha']:.3g}"]
+        cells += [f"{r[k]:.3g}" if k in r else "-" for k in ("total", "surface", "normal")]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {r['train_seconds']:.0f} |")
     return "\n".join(lines) + "\n"
 
 
-def shrink(path, to=None):
-    """Store a figure (at `to`, or in its place) with a palette of 256 colours (the
-    tutorial keeps each PNG under 300 KB)."""
-    sp_sdf.save_with_palette(path, to or path)
+def agrees(a, op, b):
+    return dict(zip("<>~", (a < b, a > b, b / 1.5 <= a <= 1.5 * b)))[op]
 
 
-def draw(name, commands):
-    """The experiment's figure, and its table."""
-    meshes, logs, runs = {}, {}, {}
-    for label, command in commands.items():
-        folder = out_dir(command)
+METRIC_NAMES = dict(chamfer="Chamfer", hausdorff="Hausdorff", iou="IoU", components="pieces",
+                    total="total loss", surface="surface loss", normal="normal loss",
+                    early="total loss, 2nd tenth of training")
+
+
+def report_table(findings, runs):
+    """The report's findings beside ours: each compares one metric of two runs, a / b."""
+    lines = ["| the report | what is compared (a / b) | report | ours | agrees? |",
+             "|---|---|---:|---:|---|"]
+    for words, theirs, metric, a, op, b in findings:
+        va, vb = runs[a][metric], runs[b][metric]
+        ours = f"{va:.3g} / {vb:.3g}" if metric != "components" else f"{va} / {vb}"
+        lines.append(f"| {words} | {METRIC_NAMES[metric]}: {a} / {b} | {theirs} | {ours} | "
+                     f"{'yes' if agrees(va, op, vb) else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def summary_table(results):
+    """How many of each experiment's checks of the report's findings ours passes."""
+    lines = ["| experiment | checks | ours agrees |", "|---|---:|---:|"]
+    for name, experiment in EXPERIMENTS.items():
+        if name in results and experiment["report"]:
+            runs = results[name]
+            yes = sum(agrees(runs[a][m], op, runs[b][m]) for _, _, m, a, op, b in experiment["report"])
+            lines.append(f"| {experiment['title']} | {len(experiment['report'])} | {yes} |")
+    return "\n".join(lines) + "\n"
+
+
+def tables(results):
+    """Every experiment's Markdown, and the summary, from results.json's numbers."""
+    out = {}
+    for name, runs in results.items():
+        if name in EXPERIMENTS:
+            findings = EXPERIMENTS[name]["report"]
+            out[name] = runs_table(runs) + ("\n" + report_table(findings, runs) if findings else "")
+    return dict(out, summary=summary_table(results))
+
+
+def draw(name, place):
+    """The experiment's figure: each run's mesh and its total loss per step."""
+    meshes, logs = {}, {}
+    for label, command in EXPERIMENTS[name]["runs"].items():
+        folder = place.folder(command)
         with open(folder / "losses.csv") as f:
             logs[label] = list(csv.DictReader(f))
         meshes[label] = trimesh.load(folder / "mesh.ply", process=False)
-        runs[label] = json.loads((folder / "metrics.json").read_text()), logs[label]
-    sp_sdf.plot_compare(meshes, logs, ROOT / "figures" / f"{name}.png")
-    shrink(ROOT / "figures" / f"{name}.png")
-    return table(runs)
+    path = place.figure(name)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    argv = place.argv(next(iter(EXPERIMENTS[name]["runs"].values())))
+    up = sp_sdf.preview_up(sp_sdf.parse_args(argv)[0]["run"], argv[0])  # as the runs' previews
+
+    def write(tmp):
+        sp_sdf.plot_compare(meshes, logs, tmp, up)
+        sp_sdf.save_with_palette(tmp, tmp)
+    sp_sdf.write_atomic(path, write)
 
 
-def playground_tables():
+def playground_tables(folder):
     """playground2d's metrics.md, one table for each of its parts losses and sp, without the
     columns that part leaves empty (the nonunique rows are told in words)."""
     def cells(line):
         return [c.strip() for c in line.strip().strip("|").split("|")]
-    header, _, *rows = [cells(line) for line in (out_dir(PLAYGROUND) / "metrics.md").read_text().splitlines()]
-    tables = {}
+    header, _, *rows = [cells(line) for line in (folder / "metrics.md").read_text().splitlines()]
+    found = {}
     for part in ("losses", "sp"):
         mine = [r for r in rows if r[0] == part]
         keep = [i for i in range(1, len(header)) if any(r[i] for r in mine)]
         lines = [header, ["---"] * len(header)] + mine
-        tables[f"playground-{part}"] = "".join("| " + " | ".join(r[i] for i in keep) + " |\n" for r in lines)
-    return tables
+        found[f"playground-{part}"] = "".join("| " + " | ".join(r[i] for i in keep) + " |\n" for r in lines)
+    return found
 
 
-def fill_tables(tables, path=ROOT / "tutorial.md"):
-    """Put each table into tutorial.md between its markers `<!-- table NAME -->` and
+def run_playground(place):
+    """playground2d's tour into its folder; its pictures into figures/, its tables returned."""
+    argv = shlex.split(PLAYGROUND)[2:]
+    at = argv.index("--out") + 1
+    folder = place.root / argv[at]
+    argv[at] = str(folder)
+    for png in folder.glob("*.png"):  # only today's pictures go to figures/
+        png.unlink()
+    with open(place.root / "out/tutorial/playground2d.log", "w") as log, contextlib.redirect_stdout(log), \
+            contextlib.redirect_stderr(log):
+        playground2d.main(argv + (["--iters", "3"] if place.quick else []))
+    for png in sorted(folder.glob("*.png")):
+        sp_sdf.save_with_palette(png, place.root / "figures" / f"playground-{png.name}")
+    return playground_tables(folder)
+
+
+def fill_tables(found, path):
+    """Put each table into the tutorial between its markers `<!-- table NAME -->` and
     `<!-- end -->`, so the tutorial's numbers are always those of the last runs."""
     text = path.read_text()
-    for name, markdown in tables.items():
+    for name, markdown in found.items():
         pattern = re.compile(rf"(<!-- table {re.escape(name)} -->\n).*?(<!-- end -->)", re.S)
         text, n = pattern.subn(lambda m: m[1] + markdown + m[2], text)
         if n != 1:
@@ -201,38 +433,68 @@ def fill_tables(tables, path=ROOT / "tutorial.md"):
 
 def parse_args(argv):
     p = sp_sdf.ArgumentParser(description=__doc__.split("\n\n")[0].strip())
+    p.add_argument("--data", default=str(ROOT.parent / "shared" / "data"),
+                   help="folder with the report's meshes, $DATA in the commands (default: ../shared/data)")
     p.add_argument("--only", choices=[*EXPERIMENTS, "playground"], action="append",
                    help="only this experiment (may be repeated)")
-    return p.parse_args(argv)
+    p.add_argument("--quick", action="store_true", help="every run in miniature, to check that all runs")
+    p.add_argument("--out", help="write figures/, tutorial.md and out/tutorial/ here, not into the "
+                                 "repository (--quick needs it)")
+    args = p.parse_args(argv)
+    if args.quick and (not args.out or Path(args.out).resolve() == ROOT):
+        p.error("--quick writes into --out only, to keep the tutorial's numbers: give --out DIR")
+    return args
 
 
-def main():
+def main(argv=None):
     try:
-        make(parse_args(sys.argv[1:]))
+        make(parse_args(sys.argv[1:] if argv is None else argv))
     except sp_sdf.UserError as e:
         print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
-    except subprocess.CalledProcessError as e:  # the command has said why
-        print(f"error: {shlex.join(e.cmd[1:])} failed (exit status {e.returncode})", file=sys.stderr)
         sys.exit(2)
 
 
 def make(args):
+    place = Place(Path(args.out).resolve() if args.out else ROOT, Path(args.data).resolve(), args.quick)
+    (place.root / "figures").mkdir(parents=True, exist_ok=True)
+    (place.root / "out/tutorial").mkdir(parents=True, exist_ok=True)
+    tutorial = place.root / "tutorial.md"
+    if place.root != ROOT:  # today's text, into which today's tables go
+        shutil.copy(ROOT / "tutorial.md", tutorial)
     names = args.only or [*EXPERIMENTS, "playground"]
-    tables = {}
+    experiments = []
+    for name in names:
+        lost = [place.data / m for m in meshes_of(name) if not (place.data / m).is_file()] \
+            if name in EXPERIMENTS else []
+        if lost:
+            print(f"skipped {name}: {', '.join(map(str, lost))} not found", flush=True)
+        elif name in EXPERIMENTS:
+            experiments.append(name)
+    commands = dict.fromkeys(c for n in experiments for c in EXPERIMENTS[n]["runs"].values())
+    if any(STRETCHED_MESH in c for c in commands):
+        stretched_creature(place)
+    todo = [c for c in commands if not is_current(c, place)]
+    print(f"{len(commands)} runs, {len(commands) - len(todo)} of them done before", flush=True)
+    for command in tqdm(todo, desc="runs", unit="run"):
+        tqdm.write(f"$ {command}")
+        execute(command, place)
+    results_path = place.root / RESULTS
+    results = json.loads(results_path.read_text()) if results_path.is_file() else {}
+    for name, runs in list(results.items()):  # keep the experiments not run now, if unchanged
+        if name not in EXPERIMENTS or {k: r["command"] for k, r in runs.items()} != EXPERIMENTS[name]["runs"]:
+            print(f"dropped {name} from {RESULTS}: its commands are not today's", flush=True)
+            del results[name]
+    for name in experiments:
+        results[name] = {label: result(c, place) for label, c in EXPERIMENTS[name]["runs"].items()}
+        draw(name, place)
+    sp_sdf.write_atomic(results_path, lambda tmp: sp_sdf.write_json(tmp, results))
+    found = tables(results) if experiments else {}
     if "playground" in names:
-        execute(PLAYGROUND)
-        for png in sorted(out_dir(PLAYGROUND).glob("*.png")):
-            shrink(png, ROOT / "figures" / f"playground-{png.name}")
-        tables.update(playground_tables())
-    experiments = {n: EXPERIMENTS[n] for n in names if n in EXPERIMENTS}
-    for command in dict.fromkeys(c for cs in experiments.values() for c in cs.values()):
-        if not is_current(command):
-            execute(command)
-    tables.update({name: draw(name, commands) for name, commands in experiments.items()})
-    fill_tables(tables)
-    print("\n".join(f"{name}\n{markdown}" for name, markdown in tables.items()))
-    print("wrote figures/ and the tables of tutorial.md")
+        print("$ " + PLAYGROUND, flush=True)
+        found.update(run_playground(place))
+    fill_tables(found, tutorial)
+    print("\n".join(f"{name}\n{markdown}" for name, markdown in found.items()))
+    print(f"wrote {RESULTS}, the figures and the tables of {tutorial}")
 
 
 if __name__ == "__main__":

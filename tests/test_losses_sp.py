@@ -307,3 +307,16 @@ def test_the_default_loss_is_sirens_with_the_heat_term_for_the_offsurface_term()
     x = torch.randn(8, 3)
     terms = sp_sdf.loss_terms(default, x[:, 0], x, torch.nn.functional.normalize(x[:4], dim=1), 4)
     assert set(terms) == {"surface", "normal", "eikonal", "heat"}
+
+
+def test_the_two_forms_of_the_normal_loss(samples):
+    """(3) as written, 1 - grad f . n, sees the gradient's length; the cosine does not."""
+    on, normals, _ = samples
+    for scale, dot in ((1.0, 0.0), (2.0, -1.0), (0.5, 0.5), (-1.0, 2.0)):
+        _, g = sphere(on, scale=scale)
+        assert sp_sdf.normal_loss(g, normals, "dot") == pytest.approx(dot, abs=1e-6)
+        assert sp_sdf.normal_loss(g, normals) == pytest.approx(0.0 if scale > 0 else 2.0, abs=1e-6)
+    s = sp_sdf.Settings(loss="siren", normal_form="dot")
+    f, g = sphere(on, scale=2.0)
+    terms = sp_sdf.loss_terms(s, f, g, normals, len(on))
+    assert terms["normal"].item() == pytest.approx(-s.w_normal, rel=1e-5)

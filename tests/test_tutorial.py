@@ -1,7 +1,9 @@
 """tutorial.md and README.md against the code: every picture they show exists and is
 small, every function the tutorial cites exists, every command they give parses with
-today's command line, and the tutorial shows every command figures/make_figures.py runs."""
+today's command line, the tutorial shows every command figures/make_figures.py runs, and
+its tables hold the numbers make_figures.py saved."""
 import importlib.util
+import json
 import re
 import shlex
 
@@ -30,14 +32,36 @@ def commands(doc):
     return [shlex.split(line, comments=True) for line in lines if line.startswith("python ")]
 
 
+def experiment_commands():
+    return [c for e in make_figures.EXPERIMENTS.values() for c in e["runs"].values()]
+
+
+def place():
+    return make_figures.Place(ROOT, ROOT / "no-data")
+
+
 @pytest.mark.parametrize("doc", DOCS)
 def test_every_picture_exists_and_is_small(doc):
+    """Pictures of the report's meshes are drawn on the reader's machine (out/tutorial/figures/,
+    not shipped); every other one is in figures/."""
+    of_meshes = {str(place().figure(name).relative_to(ROOT)) for name in make_figures.EXPERIMENTS
+                 if make_figures.needs_data(name)}
     paths = re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", read(doc))
     assert paths
     for path in paths:
+        if path in of_meshes:
+            continue
         assert (ROOT / path).is_file(), f"{doc} shows {path}, which does not exist"
         assert path.startswith("figures/") and path.endswith(".png"), path
         assert (ROOT / path).stat().st_size < 300_000, f"{path} is over 300 KB"
+    if doc == "tutorial.md":
+        assert of_meshes <= set(paths), "the tutorial leaves out a figure of the report's meshes"
+
+
+def test_every_shipped_figure_is_shown():
+    shown = {p for doc in DOCS for p in re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", read(doc))}
+    for png in sorted((ROOT / "figures").glob("*.png")):
+        assert f"figures/{png.name}" in shown, f"figures/{png.name} is shown nowhere"
 
 
 def test_every_function_the_tutorial_cites_exists():
@@ -73,8 +97,7 @@ def test_every_command_parses(doc):
 
 def test_the_tutorial_shows_every_command_that_made_its_numbers():
     shown = {shlex.join(argv) for argv in commands("tutorial.md")}
-    ran = [c for runs in make_figures.EXPERIMENTS.values() for c in runs.values()]
-    for command in ran + [make_figures.PLAYGROUND]:
+    for command in experiment_commands() + [make_figures.PLAYGROUND]:
         assert shlex.join(shlex.split(command)) in shown, f"tutorial.md does not show {command}"
 
 
@@ -98,5 +121,91 @@ def test_make_figures_puts_each_table_between_its_markers(tmp_path):
 
 def test_every_table_make_figures_writes_has_its_place_in_the_tutorial():
     text = read("tutorial.md")
-    for name in [*make_figures.EXPERIMENTS, "playground-losses", "playground-sp"]:
+    for name in [*make_figures.EXPERIMENTS, "summary", "playground-losses", "playground-sp"]:
         assert text.count(f"<!-- table {name} -->") == 1, name
+
+
+def blocks(text):
+    """The tutorial's tables by name: what stands between <!-- table NAME --> and <!-- end -->."""
+    return dict(re.findall(r"<!-- table (\S+) -->\n(.*?)<!-- end -->", text, flags=re.S))
+
+
+def test_the_tutorial_tables_hold_the_numbers_make_figures_saved():
+    """Each experiment's tables are the ones make_figures.py renders from figures/results.json,
+    and that file's runs are today's commands, every one."""
+    results = json.loads((ROOT / make_figures.RESULTS).read_text())
+    assert set(results) == set(make_figures.EXPERIMENTS)
+    for name, experiment in make_figures.EXPERIMENTS.items():
+        assert {label: r["command"] for label, r in results[name].items()} == experiment["runs"], name
+        for label, r in results[name].items():  # made with today's defaults, too
+            wanted = make_figures.settings_of(r["command"], place())
+            del wanted["input"]
+            assert r["settings"] == wanted, f"{name}, {label}: run with other settings than today's"
+    found, shown = make_figures.tables(results), blocks(read("tutorial.md"))
+    assert set(found) == {*make_figures.EXPERIMENTS, "summary"}
+    for name in found:
+        assert shown[name] == found[name], f"tutorial.md's table {name} is not results.json's"
+
+
+def test_every_finding_compares_two_runs_of_its_experiment():
+    """Each finding names two different runs, a metric the tables know and a rule; where it
+    quotes the report's two numbers, they obey its rule (which guards the a / b order)."""
+    outs = [argv[argv.index("--out") + 1] for argv in map(shlex.split, set(experiment_commands()))]
+    assert len(set(outs)) == len(outs), "two commands share an --out folder"
+    for name, experiment in make_figures.EXPERIMENTS.items():
+        for words, theirs, metric, a, op, b in experiment["report"]:
+            assert a in experiment["runs"] and b in experiment["runs"] and a != b, (name, words)
+            assert metric in make_figures.METRIC_NAMES and op in "<>~", (name, words)
+            numbers = re.fullmatch(r"([\d.]+) / ([\d.]+)", theirs)
+            assert numbers or theirs.startswith("("), (name, words)
+            if numbers:
+                assert make_figures.agrees(float(numbers[1]), op, float(numbers[2])), (name, words)
+
+
+def test_a_finding_agrees_by_its_rule():
+    """The "agrees?" column: a below b, above b, or within a factor 1.5 of it."""
+    runs = {"a": dict(chamfer=1.0, components=3), "b": dict(chamfer=2.0, components=3)}
+    findings = [("x", "", "chamfer", "a", "<", "b"), ("y", "", "chamfer", "a", ">", "b"),
+                ("z", "", "chamfer", "a", "~", "b"), ("w", "", "components", "a", "<", "b")]
+    rows = make_figures.report_table(findings, runs).splitlines()[2:]
+    assert [row.rstrip(" |").rsplit("| ", 1)[1] for row in rows] == ["yes", "no", "no", "no"]
+    assert "| 1 / 2 |" in rows[0] and "| 3 / 3 |" in rows[3]
+    runs["a"]["chamfer"] = 1.4
+    assert make_figures.report_table(findings[2:3], runs).splitlines()[2].endswith("| yes |")
+
+
+def test_make_figures_skips_what_the_data_folder_lacks(tmp_path, capsys):
+    make_figures.main(["--only", "noisy", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "o")])
+    assert f"skipped noisy: {tmp_path / 'none' / 'stanford-bunny.obj'} not found" in capsys.readouterr().out
+    assert (tmp_path / "o" / "tutorial.md").read_text() == read("tutorial.md")  # nothing filled in
+
+
+def test_quick_needs_an_output_folder():
+    with pytest.raises(sp_sdf.UserError, match="--quick writes into --out only"):
+        make_figures.parse_args(["--quick"])
+
+
+@pytest.mark.slow
+def test_make_figures_quick_runs_every_experiment(tmp_path):
+    """--quick, on stand-ins for the report's meshes: every run, figure and table is made in
+    --out, from the numbers of its results.json, and the repository's tutorial is untouched."""
+    import trimesh
+    data = tmp_path / "data"
+    data.mkdir()
+    for name in {m for experiment in make_figures.EXPERIMENTS for m in make_figures.meshes_of(experiment)}:
+        trimesh.creation.icosphere(2).export(data / name)
+    shipped = [ROOT / "tutorial.md", ROOT / make_figures.RESULTS, *sorted((ROOT / "figures").glob("*.png"))]
+    before = [p.read_bytes() for p in shipped]
+    make_figures.main(["--quick", "--data", str(data), "--out", str(tmp_path / "q")])
+    assert [p.read_bytes() for p in shipped] == before
+    results = json.loads((tmp_path / "q" / make_figures.RESULTS).read_text())
+    assert set(results) == set(make_figures.EXPERIMENTS)
+    shown = blocks((tmp_path / "q" / "tutorial.md").read_text())
+    q = make_figures.Place(tmp_path / "q", data)
+    for name, markdown in make_figures.tables(results).items():
+        assert shown[name] == markdown
+    for name, experiment in make_figures.EXPERIMENTS.items():
+        findings = len(experiment["report"])  # a blank line and a header of 2 before them
+        assert len(shown[name].splitlines()) == 2 + len(experiment["runs"]) + (findings and 3 + findings)
+        assert q.figure(name).stat().st_size > 10_000, name
+    assert {"playground-losses", "playground-sp"} <= set(shown)
