@@ -470,6 +470,9 @@ def make(args):
             print(f"skipped {name}: {', '.join(map(str, lost))} not found", flush=True)
         elif name in EXPERIMENTS:
             experiments.append(name)
+    if not experiments and "playground" not in names:
+        print("nothing to run")
+        return
     commands = dict.fromkeys(c for n in experiments for c in EXPERIMENTS[n]["runs"].values())
     if any(STRETCHED_MESH in c for c in commands):
         stretched_creature(place)

@@ -176,7 +176,9 @@ def test_a_finding_agrees_by_its_rule():
 
 def test_make_figures_skips_what_the_data_folder_lacks(tmp_path, capsys):
     make_figures.main(["--only", "noisy", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "o")])
-    assert f"skipped noisy: {tmp_path / 'none' / 'stanford-bunny.obj'} not found" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert f"skipped noisy: {tmp_path / 'none' / 'stanford-bunny.obj'} not found" in out
+    assert out.endswith("nothing to run\n")
     assert (tmp_path / "o" / "tutorial.md").read_text() == read("tutorial.md")  # nothing filled in
 
 
