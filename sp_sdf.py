@@ -1130,8 +1130,7 @@ def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
     v = np.linspace(-1, 1, values.shape[1])
     fig, ax = plt.subplots(figsize=(5.2, 4.4), dpi=100)
     image, ticks = sdf_image(ax, values)
-    steps = np.arange(np.ceil(values.min() / 0.05), np.floor(values.max() / 0.05) + 1)
-    ax.contour(u, v, values.T, levels=0.05 * steps[steps != 0], colors="0.35", linewidths=0.4)
+    ax.contour(u, v, values.T, levels=iso_levels(values), colors="0.35", linewidths=0.4)
     if values.min() < 0 < values.max():
         ax.contour(u, v, values.T, levels=[0], colors="black", linewidths=1.6)
     fig.colorbar(image, ax=ax, label="f (iso-lines every 0.05)", ticks=ticks)
@@ -1139,6 +1138,15 @@ def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def iso_levels(values, step=0.05, reach=3.5):
+    """The non-zero multiples of `step` between the values' extremes, none beyond |f| = reach:
+    a distance in the box [-1, 1]^3 is at most its diagonal, 2 sqrt(3), and a diverged field
+    (values of 1e4) would otherwise get iso-lines by the hundred thousand."""
+    lo, hi = max(values.min(), -reach), min(values.max(), reach)
+    steps = np.arange(np.ceil(lo / step), np.floor(hi / step) + 1)
+    return step * steps[steps != 0]
 
 
 def sdf_image(ax, values):
@@ -1206,7 +1214,8 @@ def render_views(mesh, views, size=320, supersample=2, up="z", per_pixel=4, seed
     pixel = max(np.ptp(p, axis=0).max() for p in projected) / (0.92 * side)
     middles = [(p.min(0) + p.max(0)) / 2 for p in projected]  # of each picture
     face_normals = turn(mesh.face_normals)
-    n = int(per_pixel * mesh.area / pixel ** 2) + 1
+    # at most 2^25 samples (a few seconds): a surface of noise gets a sparser picture
+    n = min(int(per_pixel * mesh.area / pixel ** 2) + 1, 2 ** 25)
     depth = np.full((len(views), side * side), -np.inf)
     value = np.full((len(views), side * side), np.nan)
     for start in range(0, n, 2 ** 20):  # a million samples at a time: memory stays small

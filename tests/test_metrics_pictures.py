@@ -217,6 +217,13 @@ def test_plot_slice_puts_the_first_index_horizontal(tmp_path):
     assert left[2] > left[0] + 0.2 and right[0] > right[2] + 0.2  # blue left, red right
 
 
+def test_iso_levels_are_the_multiples_of_the_step_within_reach():
+    assert np.allclose(sp_sdf.iso_levels(np.array([-0.12, 0.31])),
+                       [-0.1, -0.05, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3])
+    diverged = sp_sdf.iso_levels(np.array([-4e4, 7e4]))  # a field that ran away: 70 levels each side
+    assert np.allclose(diverged, np.delete(np.arange(-70, 71), 70) * 0.05)
+
+
 def test_plot_slice_draws_the_zero_set_of_a_circle_where_it_is(tmp_path):
     """The SDF of a circle of radius 0.5 centred at (0.2, -0.1): the black zero contour must
     lie at that circle, measured in the picture. The plot's square [-1, 1]^2 is found as the
