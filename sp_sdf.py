@@ -133,8 +133,8 @@ class Settings:
     skip: int = knob(0, "hidden layer that gets the input again (0: none; the paper preset: 4)", ge=0)
     activation: str = knob("softplus", "softplus (beta 100) or relu, (7)-(8)", choices=("softplus", "relu"))
     weight_norm: bool = knob(False, "weight normalisation, W = g V / |V|, of every layer (the official code)")
-    # 0.1 as the official code: the smaller the untrained inside, the less there is to empty
-    # (Softplus rounds the cone's tip, f(0) is about 0.11 - radius: at 0.1 no inside at all)
+    # 0.1 as the official code: at 0.1 the untrained field has no inside at all (Softplus
+    # rounds the tip, geometric_init), so there is no false inside to empty
     init_radius: float = knob(0.1, "the untrained field is about the SDF of a sphere of this radius", gt=0)
     # data and output
     input_noise: float = knob(0.0, "Gaussian noise added to the input, a fraction of the diagonal", ge=0)
