@@ -1198,41 +1198,61 @@ def preview_up(s: Settings, input_path):
     return s.up if s.up != "auto" else "y" if Path(input_path).suffix.lower() == ".obj" else "z"
 
 
-def render_views(mesh, views, size=320, supersample=2, up="z", per_pixel=4, seed=0):
+def render_views(mesh, views, size=320, supersample=2, up="z", seed=0):
     """RGB images (size, size, 3) of the mesh seen from each (elevation, azimuth), the axis
     `up` upwards, orthographic, all at one scale that fits the shape to the image.
 
-    A point splatter in numpy: the surface is sampled at about `per_pixel` points per
-    pixel's area, and each pixel shows its nearest sample (a z-buffer), Lambert-shaded by
-    its face's normal with one light, both sides lit so the inside shows through holes.
-    Rendering at `supersample` times the size and averaging smooths outline and grain."""
-    import trimesh
+    A point splatter in numpy: the surface is sampled at about one point per pixel's area,
+    each drawn as a square of 2 x 2 pixels, and each pixel shows its nearest sample (a
+    z-buffer), Lambert-shaded by its face's normal with one light, both sides lit so the
+    inside shows through holes. Rendering at `supersample` times the size and averaging
+    smooths outline and grain."""
     side = size * supersample  # pixels per side while rendering
-    cameras = [camera(*view) for view in views]
     turn = lambda x: np.roll(x, 2 - "xyz".index(up), axis=1)  # axis `up` to z: a rotation, no mirror
+    cameras = [camera(*view) for view in views]
     projected = [turn(mesh.vertices) @ rotation[:2].T for rotation in cameras]  # (right, up)
     pixel = max(np.ptp(p, axis=0).max() for p in projected) / (0.92 * side)
     middles = [(p.min(0) + p.max(0)) / 2 for p in projected]  # of each picture
-    face_normals = turn(mesh.face_normals)
-    # at most 2^25 samples (a few seconds): a surface of noise gets a sparser picture
-    n = min(int(per_pixel * mesh.area / pixel ** 2) + 1, 2 ** 25)
-    depth = np.full((len(views), side * side), -np.inf)
-    value = np.full((len(views), side * side), np.nan)
+    shades = []  # each face's brightness in each view, seen from the front or from behind
+    for rotation in cameras:
+        normal = turn(mesh.face_normals) @ rotation.T
+        normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]
+        shades.append(0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1))
+    triangles = turn(mesh.triangles.reshape(-1, 3)).reshape(-1, 3, 3).astype(np.float32)
+    square = (0, 1, side, side + 1)  # a sample's 2 x 2 pixels, from its upper left one
+    # at most 2^23 samples (a few seconds): a surface of noise gets a sparser picture
+    n = min(int(mesh.area / pixel ** 2) + 1, 2 ** 23)
+    depth = np.full((len(views), side * side), -np.inf, dtype=np.float32)
+    value = np.full((len(views), side * side), np.nan, dtype=np.float32)
+    rng = np.random.default_rng(seed)
     for start in range(0, n, 2 ** 20):  # a million samples at a time: memory stays small
-        points, face = trimesh.sample.sample_surface(mesh, min(2 ** 20, n - start), seed=seed + start)
-        points = turn(points)
+        points, face = stratified_samples(triangles, mesh.area_faces, min(2 ** 20, n - start), rng)
         for v, (rotation, middle) in enumerate(zip(cameras, middles)):
-            screen = points @ rotation.T  # right, up, towards the viewer
-            # the pixel of each sample, the picture centred; rows go down
-            column, row = ((screen[:, :2] - middle) / pixel * [1, -1] + side / 2).T
-            index = np.clip(row, 0, side - 1).astype(int) * side + np.clip(column, 0, side - 1).astype(int)
-            np.maximum.at(depth[v], index, screen[:, 2])
-            front = screen[:, 2] >= depth[v, index]
-            normal = face_normals[face[front]] @ rotation.T
-            normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]  # a face seen from behind
-            value[v, index[front]] = 0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1)
+            screen = points @ rotation.T.astype(np.float32)  # right, up, towards the viewer
+            # the sample's upper left pixel, the picture centred; rows go down
+            column, row = ((screen[:, :2] - middle) / pixel * [1, -1] + (side - 1) / 2).T
+            corner = np.clip(row, 0, side - 2).astype(int) * side + np.clip(column, 0, side - 2).astype(int)
+            for offset in square:
+                np.maximum.at(depth[v], corner + offset, screen[:, 2])
+            for offset in square:
+                front = screen[:, 2] >= depth[v, corner + offset]
+                value[v, corner[front] + offset] = shades[v][face[front]]
     rgb = np.where(np.isnan(value)[..., None], 1.0, np.nan_to_num(value)[..., None] * PREVIEW_COLOR)
     return list(rgb.reshape(len(views), size, supersample, size, supersample, 3).mean((2, 4)))
+
+
+def stratified_samples(triangles, areas, n, rng):
+    """About n points uniformly on the triangles (F, 3, 3), and the triangle of each, for
+    pictures: triangle i gets floor(n areas_i / sum(areas) + u) of them (u uniform in [0, 1),
+    so as many as its area on average), at uniform places in it. A count per triangle, where
+    trimesh.sample.sample_surface searches the areas' running sum for every point."""
+    counts = np.floor(areas * (n / areas.sum()) + rng.random(len(areas))).astype(np.int64)
+    face = np.repeat(np.arange(len(areas)), counts)
+    a, b = rng.random((2, len(face), 1), dtype=np.float32)
+    outside = a + b > 1  # (a, b) uniform in the unit square; folded into its lower triangle
+    a, b = np.where(outside, 1 - a, a), np.where(outside, 1 - b, b)
+    corner, u, v = triangles[face].transpose(1, 0, 2)
+    return corner + a * (u - corner) + b * (v - corner), face
 
 
 def camera(elevation, azimuth):

@@ -27,10 +27,13 @@ import contextlib
 import csv
 import dataclasses
 import json
+import multiprocessing
+import os
 import re
 import shlex
 import shutil
 import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -317,13 +320,13 @@ def runs_table(runs):
     """The runs' settings, metrics, final losses and, for SP, the sum of alpha over the steps:
     how much noise the run saw in all (alpha 0.02 for 100 steps: 2)."""
     lines = ["| run | options | Chamfer | Hausdorff | IoU | pieces | sum of alpha | total loss | surface "
-             "| normal | train s |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| normal |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for label, r in runs.items():
         changed = options(r["command"])
         cells = [f"`{changed}`" if changed else "the defaults", f"{r['chamfer']:.4g}", f"{r['hausdorff']:.3g}",
                  f"{r['iou']:.3f}", str(r["components"]), f"{r['sum_alpha']:.3g}"]
         cells += [f"{r[k]:.3g}" if k in r else "-" for k in ("total", "surface", "normal")]
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {r['train_seconds']:.0f} |")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -388,6 +391,20 @@ def draw(name, place):
     sp_sdf.write_atomic(path, write)
 
 
+@contextlib.contextmanager
+def worker_pool(jobs):
+    """Processes for the runs, started fresh (spawn). Several share the CPU's cores, so their
+    OpenMP threads wait for work asleep: spinning, two runs would slow each other down 4x.
+    A failure stops the runs not yet begun."""
+    if jobs > 1:
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # read by each new process
+    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        yield pool
+    finally:
+        pool.shutdown(cancel_futures=True)
+
+
 def playground_tables(folder):
     """playground2d's metrics.md, one table for each of its parts losses and sp, without the
     columns that part leaves empty (the nonunique rows are told in words)."""
@@ -438,11 +455,15 @@ def parse_args(argv):
     p.add_argument("--only", choices=[*EXPERIMENTS, "playground"], action="append",
                    help="only this experiment (may be repeated)")
     p.add_argument("--quick", action="store_true", help="every run in miniature, to check that all runs")
+    p.add_argument("--jobs", type=int, default=2, help="runs at a time, each in a process of its own "
+                                                       "(default: 2)")
     p.add_argument("--out", help="write figures/, tutorial.md and out/tutorial/ here, not into the "
                                  "repository (--quick needs it)")
     args = p.parse_args(argv)
     if args.quick and (not args.out or Path(args.out).resolve() == ROOT):
         p.error("--quick writes into --out only, to keep the tutorial's numbers: give --out DIR")
+    if args.jobs < 1:
+        p.error(f"--jobs must be >= 1, got {args.jobs}")
     return args
 
 
@@ -452,6 +473,29 @@ def main(argv=None):
     except sp_sdf.UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+
+
+def run_commands(todo, place, pool):
+    """Run the commands in the pool, the longest first, with a progress bar."""
+    longest_first = sorted(todo, key=lambda c: -settings_of(c, place)["iters"])
+    pending = {pool.submit(execute, c, place): c for c in longest_first}
+    for done in tqdm(as_completed(pending), total=len(pending), desc="runs", unit="run"):
+        done.result()  # a failed run's error stops the others
+        tqdm.write(f"$ {pending[done]}")
+
+
+def collect_results(experiments, place):
+    """results.json with the experiments' runs of today; the others kept if unchanged."""
+    path = place.root / RESULTS
+    results = json.loads(path.read_text()) if path.is_file() else {}
+    for name, runs in list(results.items()):
+        if name not in EXPERIMENTS or {k: r["command"] for k, r in runs.items()} != EXPERIMENTS[name]["runs"]:
+            print(f"dropped {name} from {RESULTS}: its commands are not today's", flush=True)
+            del results[name]
+    for name in experiments:
+        results[name] = {label: result(c, place) for label, c in EXPERIMENTS[name]["runs"].items()}
+    sp_sdf.write_atomic(path, lambda tmp: sp_sdf.write_json(tmp, results))
+    return results
 
 
 def make(args):
@@ -478,23 +522,16 @@ def make(args):
         stretched_creature(place)
     todo = [c for c in commands if not is_current(c, place)]
     print(f"{len(commands)} runs, {len(commands) - len(todo)} of them done before", flush=True)
-    for command in tqdm(todo, desc="runs", unit="run"):
-        tqdm.write(f"$ {command}")
-        execute(command, place)
-    results_path = place.root / RESULTS
-    results = json.loads(results_path.read_text()) if results_path.is_file() else {}
-    for name, runs in list(results.items()):  # keep the experiments not run now, if unchanged
-        if name not in EXPERIMENTS or {k: r["command"] for k, r in runs.items()} != EXPERIMENTS[name]["runs"]:
-            print(f"dropped {name} from {RESULTS}: its commands are not today's", flush=True)
-            del results[name]
-    for name in experiments:
-        results[name] = {label: result(c, place) for label, c in EXPERIMENTS[name]["runs"].items()}
-        draw(name, place)
-    sp_sdf.write_atomic(results_path, lambda tmp: sp_sdf.write_json(tmp, results))
-    found = tables(results) if experiments else {}
-    if "playground" in names:
-        print("$ " + PLAYGROUND, flush=True)
-        found.update(run_playground(place))
+    with worker_pool(args.jobs) as pool:
+        playground = pool.submit(run_playground, place) if "playground" in names else None
+        run_commands(todo, place, pool)
+        results = collect_results(experiments, place)
+        for figure in [pool.submit(draw, name, place) for name in experiments]:
+            figure.result()
+        found = tables(results) if experiments else {}
+        if playground:
+            print("$ " + PLAYGROUND, flush=True)
+            found.update(playground.result())
     fill_tables(found, tutorial)
     print("\n".join(f"{name}\n{markdown}" for name, markdown in found.items()))
     print(f"wrote {RESULTS}, the figures and the tables of {tutorial}")

@@ -6,6 +6,8 @@ import importlib.util
 import json
 import re
 import shlex
+import subprocess
+import sys
 
 import pytest
 
@@ -25,9 +27,15 @@ def read(doc):
     return (ROOT / doc).read_text()
 
 
+def code_blocks(doc, language):
+    """The text of the doc's ``` blocks marked as `language` ("" for none)."""
+    return [text for lang, text in re.findall(r"^```(\w*)\n(.*?)^```", read(doc), flags=re.S | re.M)
+            if lang == language]
+
+
 def commands(doc):
     """The `python ...` command lines inside the doc's code blocks, comments dropped."""
-    blocks = re.findall(r"```\n(.*?)```", read(doc), flags=re.S)
+    blocks = code_blocks(doc, "")
     lines = [part.strip() for block in blocks for line in block.splitlines() for part in line.split("&&")]
     return [shlex.split(line, comments=True) for line in lines if line.startswith("python ")]
 
@@ -198,7 +206,9 @@ def test_make_figures_quick_runs_every_experiment(tmp_path):
         trimesh.creation.icosphere(2).export(data / name)
     shipped = [ROOT / "tutorial.md", ROOT / make_figures.RESULTS, *sorted((ROOT / "figures").glob("*.png"))]
     before = [p.read_bytes() for p in shipped]
-    make_figures.main(["--quick", "--data", str(data), "--out", str(tmp_path / "q")])
+    # a process of its own, as a user runs it: the runs' processes import it by its path
+    subprocess.run([sys.executable, "figures/make_figures.py", "--quick", "--data", str(data),
+                    "--out", str(tmp_path / "q")], cwd=ROOT, check=True, capture_output=True)
     assert [p.read_bytes() for p in shipped] == before
     results = json.loads((tmp_path / "q" / make_figures.RESULTS).read_text())
     assert set(results) == set(make_figures.EXPERIMENTS)
@@ -211,3 +221,19 @@ def test_make_figures_quick_runs_every_experiment(tmp_path):
         assert len(shown[name].splitlines()) == 2 + len(experiment["runs"]) + (findings and 3 + findings)
         assert q.figure(name).stat().st_size > 10_000, name
     assert {"playground-losses", "playground-sp"} <= set(shown)
+
+
+@pytest.mark.parametrize("needs", ["make_field(sp_sdf.Settings())", "model.pt"])
+def test_the_tutorial_quotes_what_its_snippets_print(needs, capsys, monkeypatch):
+    """Each number a snippet prints is in the tutorial's text (the trained fields' snippet
+    needs the runs of out/tutorial/, made by make_figures.py)."""
+    snippet = next(s for s in code_blocks("tutorial.md", "python") if needs in s)
+    if needs == "model.pt" and not (ROOT / "out/tutorial/torus-default/model.pt").is_file():
+        pytest.skip("the torus runs are not in out/tutorial/")
+    monkeypatch.chdir(ROOT)
+    exec(snippet, {})
+    printed = capsys.readouterr().out.split()[1::2]
+    assert len(printed) >= 3
+    prose = read("tutorial.md").replace(snippet, "")
+    for number in printed:
+        assert re.search(rf"(?<![\d.]){re.escape(number)}(?!\d)", prose), number
