@@ -7,21 +7,20 @@ playground2d.py: the ideas of sp_sdf.py on a line and in the plane, in seconds o
 
 It imports the hash encoding, the field, the losses, the SP schedules and the training
 step from sp_sdf.py and adds only what 2D needs: shapes with exact signed distances,
-pictures of a whole field, and metrics against the exact field. The tour:
+pictures of a whole field, and metrics of every 2D fit against the exact field (metrics.md).
+The tour:
 
 1. nonunique: on a line, S = {-1, +1}. The eikonal equation |f'| = 1 with f = 0 on S (the
    report's (1)) has many solutions besides the signed distance |x| - 1 (Fig. 1); which
    one does gradient descent find, from several seeds, with and without the off-surface
    term (5) or the heat loss (9)?
-2. losses: one shape (the star, or --shape) fitted with each combination of terms:
-   surface + eikonal, then + off-surface, + normal, + heat, and heat without eikonal
-   (the report's Fig. 9).
+2. losses: one shape (the star, or --shape) fitted with each combination of terms: surface
+   + eikonal, then + off-surface, + normal, + heat, and heat without eikonal (Fig. 9).
 3. sp: the SP schedules none / exp / constant / sine on the comb and the nested rings
    (or --shape), same seed; and what SP's noisy queries do to a fitted field: their
    mean is a blurred field.
 4. encoding: what the levels of the hash grid store after fitting the star (or --shape),
    and one lookup: a point and the corners of its cell.
-Every 2D fit is measured against the exact SDF (metrics.md).
 """
 import argparse
 import dataclasses
@@ -136,11 +135,9 @@ def boundary_points(shape, n, seed=0):
 # ----------------------------------------------------------------------------
 # Fitting: sp_sdf's training loop on a 2D point cloud (already in the box [-1, 1]^2).
 
-# sp_sdf.py's defaults, scaled to the plane: fewer, coarser levels and a smaller table
-# (a 2D shape has far less detail than a 3D scan), 1000 + 1000 points a step.
-# The CPU: models this small gain nothing from a GPU.
-# The 2D shapes fill most of the box: from sp_sdf's small initial circle (radius 0.1) 300
-# steps leave their inside too shallow, so the plane starts from a circle of radius 0.5.
+# sp_sdf.py's defaults scaled to the plane, on the CPU (no gain from a GPU at this size):
+# fewer, coarser levels, a smaller table, 1000 + 1000 points a step, and a start from a circle
+# of radius 0.5, as the shapes fill the box (from sp_sdf's 0.1 their inside stays too shallow).
 SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=1000, iters=300, device="cpu",
                 init_radius=0.5, loss="siren")  # SIREN's losses (6), as in the report's experiments
 GRID = 256  # the exact and the learned field are compared on GRID x GRID points
@@ -159,8 +156,7 @@ def grid_points(n=GRID):
 
 @functools.lru_cache
 def exact_grid(shape, n=GRID):
-    """The exact SDF on the n x n grid, computed once per shape (every panel and every
-    metric of that shape uses it)."""
+    """The exact SDF on the n x n grid, computed once per shape for its panels and metrics."""
     exact = exact_sdf(shape, grid_points(n)).reshape(n, n)
     exact.setflags(write=False)  # shared by its callers
     return exact
@@ -181,31 +177,25 @@ def zero_contour(values):
     """The zero level set of a grid [-1, 1]^2 as points, by scikit-image."""
     from skimage.measure import find_contours
     lines = find_contours(values, 0.0)
-    if not lines:
-        return np.zeros((0, 2))
-    return np.concatenate(lines) / (values.shape[0] - 1) * 2 - 1
+    return np.concatenate(lines) / (values.shape[0] - 1) * 2 - 1 if lines else np.zeros((0, 2))
 
 
 def metrics_2d(shape, values):
-    """The learned field on the grid against the exact one. IoU of the inside sets on
-    the whole box [-1, 1]^2; Chamfer (mean of the two directed mean distances) and
-    Hausdorff of the zero contour against the true curve, both divided by the shape's
-    bounding-box diagonal as in sp_sdf.py (the distance from the contour to the curve is
-    |sdf| itself; back, from 20,000 points spread along the curve); mean |f - sdf| near
-    the curve (|sdf| < 0.05) and in the whole box."""
+    """The learned field on the grid against the exact one: IoU of the insides in the box
+    [-1, 1]^2; Chamfer and Hausdorff of the zero contour against the true curve in the shape's
+    diagonals, as sp_sdf.py (from the contour |sdf| itself; back, from 20,000 points on the
+    curve); mean |f - sdf| near the curve (|sdf| < 0.05) and in the whole box."""
     from scipy.spatial import cKDTree
     exact = exact_grid(shape, values.shape[0])
     inside, truth = values < 0, exact < 0
     iou = (inside & truth).sum() / max((inside | truth).sum(), 1)
     curve = boundary_points(shape, 20_000, seed=1)[0]
     diagonal = np.linalg.norm(curve.max(0) - curve.min(0))
-    found = zero_contour(values)
-    if len(found):
+    chamfer = hausdorff = float("inf")  # unless there is a zero contour
+    if len(found := zero_contour(values)):
         a = np.abs(exact_sdf(shape, found))
         b = cKDTree(found).query(curve)[0]
         chamfer, hausdorff = (a.mean() + b.mean()) / 2 / diagonal, max(a.max(), b.max()) / diagonal
-    else:
-        chamfer = hausdorff = float("inf")
     error = np.abs(values - exact)
     return dict(iou=iou, chamfer=chamfer, hausdorff=hausdorff,
                 error_near=error[np.abs(exact) < 0.05].mean(), error_box=error.mean())
@@ -225,8 +215,7 @@ def field_panel(ax, values, shape, title):
     if values.min() < 0 < values.max():
         ax.contour(axis, axis, values.T, levels=[0], colors="black", linewidths=1.2)
     ax.set_title(title, fontsize=9)
-    ax.set_xticks([-1, 0, 1])
-    ax.set_yticks([-1, 0, 1])
+    ax.set(xticks=[-1, 0, 1], yticks=[-1, 0, 1])
     return image, ticks
 
 
@@ -243,9 +232,14 @@ def panels(fields, shape, path, suptitle):
     fig.legend([Line2D([], [], color="black"), Line2D([], [], color="limegreen", ls="--")],
                ["learned zero set", "true curve"], loc="lower center", ncol=2, fontsize=9)
     fig.suptitle(suptitle, fontsize=10)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    save(fig, path, rect=(0, 0.07, 1, 1))
+
+
+def save(fig, path, rect=(0, 0, 1, 1)):
+    """Lay the figure out within `rect` (of the figure, for a legend below) and write it."""
+    fig.tight_layout(rect=rect)
     sp_sdf.write_atomic(path, lambda tmp: fig.savefig(tmp, format="png"))
-    plt.close(fig)
+    sp_sdf.pyplot().close(fig)
 
 
 # ----------------------------------------------------------------------------
@@ -274,9 +268,8 @@ def zigzag(x):
 
 
 def fit_line(s, seeds, sphere_start=False):
-    """f on LINE_X for S = {-1, +1}, from several random starts, in the units of x. The
-    hidden layers start as PyTorch initialises them; with sphere_start the field starts
-    as sp_sdf's does, the SDF of a small sphere, here |x| - 2 init_radius."""
+    """f on LINE_X for S = {-1, +1} from each seed's start, in x's units: PyTorch's random
+    layers, or with sphere_start sp_sdf's, the SDF of a small sphere (|x| - 2 init_radius)."""
     cloud = sp_sdf.PointCloud(np.array([[-0.5], [0.5]], np.float32), np.array([[-1.0], [1.0]], np.float32),
                               np.zeros(1), 2.0)
     curves = []
@@ -326,12 +319,9 @@ def experiment_nonunique(args, out):
     for ax in axes:
         ax.axhline(0, color="0.6", lw=0.6)
         ax.plot([-1, 1], [0, 0], "o", color="black", ms=4)
-        ax.set_xlabel("x")
-        ax.set_ylim(-1.2, 1.2)
+        ax.set(xlabel="x", ylim=(-1.2, 1.2))
     axes[0].set_ylabel("f(x)")
-    fig.tight_layout()
-    sp_sdf.write_atomic(out / "nonunique.png", lambda tmp: fig.savefig(tmp, format="png"))
-    plt.close(fig)
+    save(fig, out / "nonunique.png")
     print("nonunique.png: S = {-1, 1} on a line. Left, the signed distance and another function with "
           "|f'| = 1 almost everywhere and f = 0 on S. Right, 5 random starts of each loss.")
     return rows
@@ -369,11 +359,10 @@ def experiment_sp(args, out):
         panels(fields, shape, out / f"sp-{shape}.png", f"{shape}: the SP schedules, siren loss, same seed")
         print(f"sp-{shape}.png: the learned SDF of {shape!r} with each SP schedule")
         if shape == shapes[0]:  # what SP does to the field: blur it
-            field = plain
             panels({"f, no noise": fields["none"],
-                    "one query, alpha 0.02": field_on_grid(field, alpha=0.02),
-                    "mean of 32, alpha 0.02": field_on_grid(field, alpha=0.02, samples=32),
-                    "mean of 32, alpha 0.05": field_on_grid(field, alpha=0.05, samples=32)},
+                    "one query, alpha 0.02": field_on_grid(plain, alpha=0.02),
+                    "mean of 32, alpha 0.02": field_on_grid(plain, alpha=0.02, samples=32),
+                    "mean of 32, alpha 0.05": field_on_grid(plain, alpha=0.05, samples=32)},
                    shape, out / f"sp-blur-{shape}.png",
                    f"{shape}, fitted without SP, then queried at x + 1.9 alpha N(0, I)")
             print(f"sp-blur-{shape}.png: SP's noisy queries average to a blurred field")
@@ -381,14 +370,10 @@ def experiment_sp(args, out):
     for noise in ("exp", "constant", "sine"):
         s = settings_2d(args, noise=noise)
         ax.plot(range(s.iters), [sp_sdf.sp_alpha(i, s) for i in range(s.iters)], label=noise)
-    ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("alpha (noise std / 1.9)")
+    ax.set(yscale="log", xlabel="step", ylabel="alpha (noise std / 1.9)")
     ax.set_title("the SP schedules of alpha (0 after the SP phase)", fontsize=10)
     ax.legend()
-    fig.tight_layout()
-    sp_sdf.write_atomic(out / "sp-schedules.png", lambda tmp: fig.savefig(tmp, format="png"))
-    plt.close(fig)
+    save(fig, out / "sp-schedules.png")
     print("sp-schedules.png: alpha against the step for each schedule")
     return rows
 
@@ -422,9 +407,7 @@ def experiment_encoding(args, out):
         ax.set_title(f"level {l}: {res} x {res} cells, {kind}", fontsize=9)
     field_panel(axes[-1], field_on_grid(field), shape, "the fitted f")
     fig.suptitle(f"{shape}: feature 0 of four of the {enc.levels} levels, after fitting", fontsize=10)
-    fig.tight_layout()
-    sp_sdf.write_atomic(out / "encoding-levels.png", lambda tmp: fig.savefig(tmp, format="png"))
-    plt.close(fig)
+    save(fig, out / "encoding-levels.png")
     print("encoding-levels.png: what the levels of the hash grid store")
     return []
 
@@ -473,8 +456,7 @@ def main(argv=None):
     try:
         args = parse_args(sys.argv[1:] if argv is None else argv)
         if args.list:
-            for name, (what, _) in SHAPES.items():
-                print(f"{name:10s} {what}")
+            print("\n".join(f"{name:10s} {what}" for name, (what, _) in SHAPES.items()))
             return
         out = sp_sdf.prepare_out_dir(args.out, [], [])
         rows, start = [], time.perf_counter()

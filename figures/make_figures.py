@@ -1,23 +1,24 @@
 """
 figures/make_figures.py: rerun every experiment of tutorial.md and redraw its figures and tables.
 
-    python figures/make_figures.py --data ../shared/data   # everything: about 40 minutes on 2 cores
+    python figures/make_figures.py --data ../shared/data   # everything: about 30 minutes on 2 cores
     python figures/make_figures.py --only sine             # one experiment
-    python figures/make_figures.py --quick --out /tmp/q    # all of it in miniature: minutes
+    python figures/make_figures.py --quick --out /tmp/q    # all of it in miniature: a minute
 
 Each experiment is a list of sp_sdf.py command lines, the very ones tutorial.md shows, and
 a list of the report's findings, each checked against our runs by a stated rule. `$DATA` in a
 command is the folder of the report's meshes (--data); an experiment whose mesh is not there
 is skipped with a message, and its tables stay as they were. Every command writes its own
 folder under out/tutorial/; a folder whose settings.json matches what its command asks for
-today, and is newer than its input, is reused (delete out/tutorial/ to rerun all). Then, per
-experiment, one figure (each run's mesh and its total loss: sp_sdf's plot_compare) and two
+today, and is newer than its input, is reused (delete out/tutorial/ to rerun all). The runs
+go --jobs at a time (2), each in a process of its own; a run's numbers do not depend on what
+runs beside it. Then, per experiment, one figure (each run's mesh and its total loss: sp_sdf's plot_compare) and two
 Markdown tables, its runs and the report's findings beside ours, written into tutorial.md
 between the markers <!-- table NAME --> and <!-- end --> from figures/results.json, which
 holds every number. The figures of the report's meshes go to out/tutorial/figures/, not
 into figures/: the meshes are not ours to distribute, and neither are pictures of them.
-playground2d.py's tour runs last, its pictures copied into figures/ and its metrics split
-into the tutorial's 2D tables.
+playground2d.py's tour runs beside the runs, its pictures copied into figures/ and its
+metrics split into the tutorial's 2D tables.
 
 --quick runs every command with 2 steps of 256 points that barely move the field (a sphere
 of radius 0.5), meshed on a 24^3 grid, into --out (its figures/, tutorial.md and
@@ -394,8 +395,8 @@ def draw(name, place):
 @contextlib.contextmanager
 def worker_pool(jobs):
     """Processes for the runs, started fresh (spawn). Several share the CPU's cores, so their
-    OpenMP threads wait for work asleep: spinning, two runs would slow each other down 4x.
-    A failure stops the runs not yet begun."""
+    OpenMP threads wait for work asleep, not spinning on the cores another run needs. A
+    failure stops the runs not yet begun."""
     if jobs > 1:
         os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # read by each new process
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
