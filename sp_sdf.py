@@ -40,6 +40,7 @@ import math
 import os
 import sys
 import tempfile
+import textwrap
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -1277,7 +1278,8 @@ def plot_compare(previews_or_meshes, logs, path, up="z"):
             shown = render_views(shown, PREVIEW_VIEWS[:1], size=256, up=up)[0]  # the panel's size
         ax = fig.add_subplot(grid[0, i])
         ax.imshow(shown)
-        ax.set_title(name, color=f"C{i}", fontsize=10)  # the colour of its loss curve
+        # the colour of its loss curve; a long name on two lines, to stay over its panel
+        ax.set_title(textwrap.fill(name, 30), color=f"C{i}", fontsize=10)
         ax.set_axis_off()
     ax = fig.add_subplot(grid[1, :])
     for i, name in enumerate(names):

@@ -84,8 +84,8 @@ EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report"
         "surface x10": f"{ARM} --noise none --w-surface 3e4 {OUT}armadillo-surface3e4",
         "eikonal x10": f"{ARM} --noise none --w-eikonal 50 {OUT}armadillo-eikonal50",
         "off-surface x10": f"{ARM} --noise none --w-offsurface 1e3 {OUT}armadillo-offsurface1e3",
-        "baseline, normal loss 1 - grad f . n": f"{ARM} --noise none --normal-form dot --resolution 64 "
-                                                f"{OUT}armadillo-none-dot",
+        "baseline, (3) as written": f"{ARM} --noise none --normal-form dot --resolution 64 "
+                                    f"{OUT}armadillo-none-dot",
     }, report=[
         ("SP lowers Chamfer", "0.000501 / 0.003977", "chamfer", "SP", "<", "baseline"),
         ("SP lowers Hausdorff", "0.0382 / 0.292", "hausdorff", "SP", "<", "baseline"),
@@ -495,6 +495,7 @@ def collect_results(experiments, place):
             del results[name]
     for name in experiments:
         results[name] = {label: result(c, place) for label, c in EXPERIMENTS[name]["runs"].items()}
+    results = {name: results[name] for name in EXPERIMENTS if name in results}  # in their order
     sp_sdf.write_atomic(path, lambda tmp: sp_sdf.write_json(tmp, results))
     return results
 
