@@ -6,9 +6,8 @@ playground2d.py: the ideas of sp_sdf.py on a line and in the plane, in seconds o
     python playground2d.py --list                      # the shapes
 
 It imports the hash encoding, the field, the losses, the SP schedules and the training
-step from sp_sdf.py and adds only what 2D needs: shapes with exact signed distances,
-pictures of a whole field, and metrics of every 2D fit against the exact field (metrics.md).
-The tour:
+step from sp_sdf.py and adds only what 2D needs: shapes with exact signed distances, pictures
+of a whole field, and metrics of every 2D fit against the exact field (metrics.md). The tour:
 
 1. nonunique: on a line, S = {-1, +1}. The eikonal equation |f'| = 1 with f = 0 on S (the
    report's (1)) has many solutions besides the signed distance |x| - 1 (Fig. 1); which
@@ -136,8 +135,9 @@ def boundary_points(shape, n, seed=0):
 # Fitting: sp_sdf's training loop on a 2D point cloud (already in the box [-1, 1]^2).
 
 # sp_sdf.py's defaults scaled to the plane, on the CPU (no gain from a GPU at this size):
-# fewer, coarser levels, a smaller table, 1000 + 1000 points a step, and a start from a circle
-# of radius 0.5, as the shapes fill the box (from sp_sdf's 0.1 their inside stays too shallow).
+# fewer, coarser levels and a smaller table (a curve has less detail than a scan), 1000 + 1000
+# points a step, and a circle of radius 0.5 to start from, as the shapes fill the box (from
+# sp_sdf's 0.1 their inside stays too shallow).
 SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=1000, iters=300, device="cpu",
                 init_radius=0.5, loss="siren")  # SIREN's losses (6), as in the report's experiments
 GRID = 256  # the exact and the learned field are compared on GRID x GRID points
@@ -183,7 +183,7 @@ def zero_contour(values):
 def metrics_2d(shape, values):
     """The learned field on the grid against the exact one: IoU of the insides in the box
     [-1, 1]^2; Chamfer and Hausdorff of the zero contour against the true curve in the shape's
-    diagonals, as sp_sdf.py (from the contour |sdf| itself; back, from 20,000 points on the
+    diagonals, as sp_sdf.py does (from the contour |sdf| itself; back, from 20,000 points on the
     curve); mean |f - sdf| near the curve (|sdf| < 0.05) and in the whole box."""
     from scipy.spatial import cKDTree
     exact = exact_grid(shape, values.shape[0])

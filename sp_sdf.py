@@ -1211,7 +1211,8 @@ def render_views(mesh, views, size=320, supersample=2, up="z", seed=0):
     side = size * supersample  # pixels per side while rendering
     turn = lambda x: np.roll(x, 2 - "xyz".index(up), axis=1)  # axis `up` to z: a rotation, no mirror
     cameras = [camera(*view) for view in views]
-    projected = [turn(mesh.vertices) @ rotation[:2].T for rotation in cameras]  # (right, up)
+    vertices = turn(mesh.vertices - mesh.bounds.mean(0))  # centred: float32 keeps its digits
+    projected = [vertices @ rotation[:2].T for rotation in cameras]  # (right, up)
     pixel = max(np.ptp(p, axis=0).max() for p in projected) / (0.92 * side)
     middles = [(p.min(0) + p.max(0)) / 2 for p in projected]  # of each picture
     shades = []  # each face's brightness in each view, seen from the front or from behind
@@ -1219,9 +1220,9 @@ def render_views(mesh, views, size=320, supersample=2, up="z", seed=0):
         normal = turn(mesh.face_normals) @ rotation.T
         normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]
         shades.append(0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1))
-    triangles = turn(mesh.triangles.reshape(-1, 3)).reshape(-1, 3, 3).astype(np.float32)
+    triangles = vertices[mesh.faces].astype(np.float32)
     square = (0, 1, side, side + 1)  # a sample's 2 x 2 pixels, from its upper left one
-    # at most 2^23 samples (a few seconds): a surface of noise gets a sparser picture
+    # at most 2^23 samples: a surface of noise gets a sparser picture
     n = min(int(mesh.area / pixel ** 2) + 1, 2 ** 23)
     depth = np.full((len(views), side * side), -np.inf, dtype=np.float32)
     value = np.full((len(views), side * side), np.nan, dtype=np.float32)

@@ -12,11 +12,12 @@ is skipped with a message, and its tables stay as they were. Every command write
 folder under out/tutorial/; a folder whose settings.json matches what its command asks for
 today, and is newer than its input, is reused (delete out/tutorial/ to rerun all). The runs
 go --jobs at a time (2), each in a process of its own; a run's numbers do not depend on what
-runs beside it. Then, per experiment, one figure (each run's mesh and its total loss: sp_sdf's plot_compare) and two
-Markdown tables, its runs and the report's findings beside ours, written into tutorial.md
-between the markers <!-- table NAME --> and <!-- end --> from figures/results.json, which
-holds every number. The figures of the report's meshes go to out/tutorial/figures/, not
-into figures/: the meshes are not ours to distribute, and neither are pictures of them.
+runs beside it. Then, per experiment, one figure (each run's mesh and its total loss:
+sp_sdf's plot_compare) and two Markdown tables, its runs and the report's findings beside
+ours, written into tutorial.md between the markers <!-- table NAME --> and <!-- end --> from
+figures/results.json, which holds every number. The figures of the report's meshes go to
+out/tutorial/figures/, not into figures/: the meshes are not ours to distribute, and neither
+are pictures of them.
 playground2d.py's tour runs beside the runs, its pictures copied into figures/ and its
 metrics split into the tutorial's 2D tables.
 
@@ -34,7 +35,7 @@ import re
 import shlex
 import shutil
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -305,8 +306,9 @@ def result(command, place):
         rows = list(csv.DictReader(f))
     settings = json.loads((folder / "settings.json").read_text())
     del settings["input"]  # a path on this machine
-    return dict(command=command, **json.loads((folder / "metrics.json").read_text()),
-                **final_losses(rows), early=early_loss(rows),
+    metrics = json.loads((folder / "metrics.json").read_text())
+    del metrics["train_seconds"]  # of a run beside another: not the time it takes alone
+    return dict(command=command, **metrics, **final_losses(rows), early=early_loss(rows),
                 sum_alpha=sum(float(r["alpha"]) for r in rows), settings=settings)
 
 
@@ -394,16 +396,18 @@ def draw(name, place):
 
 @contextlib.contextmanager
 def worker_pool(jobs):
-    """Processes for the runs, started fresh (spawn). Several share the CPU's cores, so their
-    OpenMP threads wait for work asleep, not spinning on the cores another run needs. A
-    failure stops the runs not yet begun."""
-    if jobs > 1:
-        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # read by each new process
+    """`jobs` processes for the runs, started fresh (spawn). Several share the CPU's cores, so
+    their OpenMP threads wait for work asleep, not spinning on the cores another run needs."""
+    ours = jobs > 1 and "OMP_WAIT_POLICY" not in os.environ
+    if ours:
+        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"  # read by each new process
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
     try:
         yield pool
     finally:
-        pool.shutdown(cancel_futures=True)
+        pool.shutdown(cancel_futures=True)  # what has not begun, goes
+        if ours:
+            del os.environ["OMP_WAIT_POLICY"]
 
 
 def playground_tables(folder):
@@ -474,15 +478,27 @@ def main(argv=None):
     except sp_sdf.UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    except KeyboardInterrupt:
+        print("error: interrupted; the runs that finished are complete and will be reused", file=sys.stderr)
+        sys.exit(130)
 
 
-def run_commands(todo, place, pool):
-    """Run the commands in the pool, the longest first, with a progress bar."""
-    longest_first = sorted(todo, key=lambda c: -settings_of(c, place)["iters"])
-    pending = {pool.submit(execute, c, place): c for c in longest_first}
-    for done in tqdm(as_completed(pending), total=len(pending), desc="runs", unit="run"):
-        done.result()  # a failed run's error stops the others
-        tqdm.write(f"$ {pending[done]}")
+def run_commands(todo, place, pool, jobs):
+    """Run the commands in the pool, the most steps first, with a progress bar. Only `jobs`
+    are handed to it at a time, so that a failed run stops the ones not begun."""
+    queue = sorted(todo, key=lambda c: -settings_of(c, place)["iters"])
+    running = {}
+    with tqdm(total=len(queue), desc="runs", unit="run") as bar:
+        while queue or running:
+            while queue and len(running) < jobs:
+                command = queue.pop(0)
+                running[pool.submit(execute, command, place)] = command
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                command = running.pop(future)
+                future.result()  # a failed run's error
+                bar.write(f"$ {command}")
+                bar.update()
 
 
 def collect_results(experiments, place):
@@ -525,14 +541,16 @@ def make(args):
     todo = [c for c in commands if not is_current(c, place)]
     print(f"{len(commands)} runs, {len(commands) - len(todo)} of them done before", flush=True)
     with worker_pool(args.jobs) as pool:
-        playground = pool.submit(run_playground, place) if "playground" in names else None
-        run_commands(todo, place, pool)
+        playground = None
+        if "playground" in names:
+            print("$ " + PLAYGROUND, flush=True)
+            playground = pool.submit(run_playground, place)
+        run_commands(todo, place, pool, args.jobs)
         results = collect_results(experiments, place)
         for figure in [pool.submit(draw, name, place) for name in experiments]:
             figure.result()
         found = tables(results) if experiments else {}
         if playground:
-            print("$ " + PLAYGROUND, flush=True)
             found.update(playground.result())
     fill_tables(found, tutorial)
     print("\n".join(f"{name}\n{markdown}" for name, markdown in found.items()))

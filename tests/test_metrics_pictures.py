@@ -250,11 +250,14 @@ def test_plot_slice_draws_the_zero_set_of_a_circle_where_it_is(tmp_path):
     assert np.histogram(angle, bins=8, range=(-np.pi, np.pi))[0].min() > 5  # all the way round
 
 
-def test_render_views_of_a_sphere_frame_and_light_it():
-    image = sp_sdf.render_views(sphere(subdivisions=3), [(20, 30)], size=200)[0]
+@pytest.mark.parametrize("center", [(0, 0, 0), (3e6, -1e6, 2e6)])  # and far from the origin
+def test_render_views_of_a_sphere_frame_and_light_it(center):
+    image = sp_sdf.render_views(sphere(subdivisions=3, center=center), [(20, 30)], size=200)[0]
     covered = (image < 0.99).any(axis=2)
-    # a sphere's outline is a disc; the picture fits it to 92 % of the width
+    # a sphere's outline is a disc, in the middle; the picture fits it to 92 % of the width
     assert covered.mean() == pytest.approx(np.pi * 0.46 ** 2, rel=0.02)
+    rows, columns = np.nonzero(covered)
+    assert abs(rows.mean() - 99.5) < 0.5 and abs(columns.mean() - 99.5) < 0.5
     row, column = np.mgrid[:200, :200] + 0.5 - 100
     assert covered[np.hypot(row, column) < 0.44 * 200].all()  # and leaves no hole in it
     # the light comes from the upper left

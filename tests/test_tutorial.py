@@ -207,8 +207,10 @@ def test_make_figures_quick_runs_every_experiment(tmp_path):
     shipped = [ROOT / "tutorial.md", ROOT / make_figures.RESULTS, *sorted((ROOT / "figures").glob("*.png"))]
     before = [p.read_bytes() for p in shipped]
     # a process of its own, as a user runs it: the runs' processes import it by its path
-    subprocess.run([sys.executable, "figures/make_figures.py", "--quick", "--data", str(data),
-                    "--out", str(tmp_path / "q")], cwd=ROOT, check=True, capture_output=True)
+    done = subprocess.run([sys.executable, "figures/make_figures.py", "--quick", "--data", str(data),
+                           "--out", str(tmp_path / "q")], cwd=ROOT, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
     assert [p.read_bytes() for p in shipped] == before
     results = json.loads((tmp_path / "q" / make_figures.RESULTS).read_text())
     assert set(results) == set(make_figures.EXPERIMENTS)
@@ -226,10 +228,11 @@ def test_make_figures_quick_runs_every_experiment(tmp_path):
 @pytest.mark.parametrize("needs", ["make_field(sp_sdf.Settings())", "model.pt"])
 def test_the_tutorial_quotes_what_its_snippets_print(needs, capsys, monkeypatch):
     """Each number a snippet prints is in the tutorial's text (the trained fields' snippet
-    needs the runs of out/tutorial/, made by make_figures.py)."""
+    needs today's runs of the defaults experiment in out/tutorial/, made by make_figures.py)."""
     snippet = next(s for s in code_blocks("tutorial.md", "python") if needs in s)
-    if needs == "model.pt" and not (ROOT / "out/tutorial/torus-default/model.pt").is_file():
-        pytest.skip("the torus runs are not in out/tutorial/")
+    torus_runs = make_figures.EXPERIMENTS["defaults"]["runs"].values()
+    if needs == "model.pt" and not all(make_figures.is_current(c, place()) for c in torus_runs):
+        pytest.skip("today's torus runs are not in out/tutorial/")
     monkeypatch.chdir(ROOT)
     exec(snippet, {})
     printed = capsys.readouterr().out.split()[1::2]
