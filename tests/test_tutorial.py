@@ -193,6 +193,8 @@ def test_make_figures_skips_what_the_data_folder_lacks(tmp_path, capsys):
 def test_quick_needs_an_output_folder():
     with pytest.raises(sp_sdf.UserError, match="--quick writes into --out only"):
         make_figures.parse_args(["--quick"])
+    with pytest.raises(sp_sdf.UserError, match="--jobs must be >= 1, got 0"):
+        make_figures.parse_args(["--jobs", "0"])
 
 
 @pytest.mark.slow
