@@ -1211,7 +1211,7 @@ def render_views(mesh, views, size=320, supersample=2, up="z", seed=0):
     side = size * supersample  # pixels per side while rendering
     turn = lambda x: np.roll(x, 2 - "xyz".index(up), axis=1)  # axis `up` to z: a rotation, no mirror
     cameras = [camera(*view) for view in views]
-    vertices = turn(mesh.vertices - mesh.bounds.mean(0))  # centred: float32 keeps its digits
+    vertices = turn(mesh.vertices - mesh.bounds.mean(0))  # centred, for float32's digits
     projected = [vertices @ rotation[:2].T for rotation in cameras]  # (right, up)
     pixel = max(np.ptp(p, axis=0).max() for p in projected) / (0.92 * side)
     middles = [(p.min(0) + p.max(0)) / 2 for p in projected]  # of each picture
@@ -1253,8 +1253,8 @@ def stratified_samples(triangles, areas, n, rng):
     a, b = rng.random((2, len(face), 1), dtype=np.float32)
     outside = a + b > 1  # (a, b) uniform in the unit square; folded into its lower triangle
     a, b = np.where(outside, 1 - a, a), np.where(outside, 1 - b, b)
-    corner, u, v = triangles[face].transpose(1, 0, 2)
-    return corner + a * (u - corner) + b * (v - corner), face
+    p0, p1, p2 = triangles[face].transpose(1, 0, 2)
+    return p0 + a * (p1 - p0) + b * (p2 - p0), face
 
 
 def camera(elevation, azimuth):
