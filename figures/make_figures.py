@@ -268,15 +268,21 @@ def is_current(command, place):
             and settings.stat().st_mtime >= Path(wanted["input"]).stat().st_mtime)
 
 
+@contextlib.contextmanager
+def output_to(path):
+    """What this process prints, to stdout and stderr, goes into the file `path` meanwhile."""
+    with open(path, "w") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        yield
+
+
 def execute(command, place):
-    """sp_sdf.py's command line, run in this process; its output goes to log.txt in its folder.
-    The previous run's outputs go first, so that a run cut short leaves nothing current."""
+    """sp_sdf.py's command line, run in the calling process; its output goes to log.txt in its
+    folder. The previous run's outputs go first, so that a run cut short leaves nothing current."""
     folder = place.folder(command)
     folder.mkdir(parents=True, exist_ok=True)
     for name in sp_sdf.OUTPUT_FILES:
         (folder / name).unlink(missing_ok=True)
-    with open(folder / "log.txt", "w") as log, contextlib.redirect_stdout(log), \
-            contextlib.redirect_stderr(log):
+    with output_to(folder / "log.txt"):
         try:
             sp_sdf.main(place.argv(command))
             status = 0
@@ -433,8 +439,7 @@ def run_playground(place):
     argv[at] = str(folder)
     for png in folder.glob("*.png"):  # only today's pictures go to figures/
         png.unlink()
-    with open(place.root / "out/tutorial/playground2d.log", "w") as log, contextlib.redirect_stdout(log), \
-            contextlib.redirect_stderr(log):
+    with output_to(place.root / "out/tutorial/playground2d.log"):
         playground2d.main(argv + (["--iters", "3"] if place.quick else []))
     for png in sorted(folder.glob("*.png")):
         sp_sdf.save_with_palette(png, place.root / "figures" / f"playground-{png.name}")
