@@ -140,6 +140,9 @@ class Settings:
     # data and output
     input_noise: float = knob(0.0, "Gaussian noise added to the input, a fraction of the diagonal", ge=0)
     mesh_points: int = knob(250_000, "points sampled from a mesh input", ge=1)
+    # where parts of a mesh overlap (the cow's head, the robot dog's joints), faces inside
+    # the solid are no surface an SDF can have: fitted, they leave hollow specks inside
+    drop_inner: bool = knob(True, "drop the points of a mesh that have its solid on both sides")
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
     lipschitz: float = knob(2.0, "meshing computes f point by point only where the surface can be if "
                                  "|grad f| <= this (0: at every grid point)", ge=0)
@@ -247,7 +250,7 @@ def load_input(path, s: Settings) -> PointCloud:
         points, normals = read_xyz(path)
     elif suffix in MESH_SUFFIXES:
         gt = read_mesh(path)
-        points, normals = sample_mesh(gt, s.mesh_points, s.seed)
+        points, normals = sample_mesh(gt, s.mesh_points, s.seed, s.drop_inner)
     else:
         raise UserError(f"{path}: unsupported extension {path.suffix!r} "
                         f"(expected .xyz or a mesh: {' '.join(MESH_SUFFIXES)})")
@@ -327,11 +330,17 @@ def read_mesh(path):
     return mesh
 
 
-def sample_mesh(mesh, n, seed):
-    """n points uniformly on the surface, each with its face's outward normal."""
+def sample_mesh(mesh, n, seed, drop_inner=True):
+    """n points uniformly on the surface, each with its face's outward normal; with
+    drop_inner, less those with the solid on both sides, where the mesh's winding number [5]
+    a hair (1e-5 diagonals) along the normal is above 0.5: an SDF is negative there."""
     import trimesh
     points, face = trimesh.sample.sample_surface(mesh, n, seed=seed)
-    return np.asarray(points), mesh.face_normals[face].astype(np.float32)
+    normals = mesh.face_normals[face]
+    if drop_inner:
+        keep = ~inside(mesh, points + 1e-5 * np.linalg.norm(mesh.extents) * normals)
+        points, normals = points[keep], normals[keep]
+    return np.asarray(points), normals.astype(np.float32)
 
 
 # ----------------------------------------------------------------------------

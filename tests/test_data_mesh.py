@@ -55,6 +55,24 @@ def test_mesh_inputs_are_sampled_with_outward_normals(tmp_path, suffix):
     assert np.allclose(cloud.normals[np.arange(3000), axis], np.sign(local[np.arange(3000), axis]))
 
 
+def test_points_inside_an_overlapping_part_are_dropped(tmp_path):
+    # two unit cubes, one pushed into the other by half its size along each axis: a quarter
+    # of three faces of each lies inside the other cube, 1.5 of the 12 units of area
+    a = trimesh.creation.box(extents=(1, 1, 1))
+    b = trimesh.creation.box(extents=(1, 1, 1))
+    b.apply_translation((0.5, 0.5, 0.5))
+    both = trimesh.util.concatenate([a, b])
+    points, normals = sp_sdf.sample_mesh(both, 40_000, seed=0)
+    kept = len(points) / 40_000
+    assert kept == pytest.approx(1 - 1.5 / 12, abs=0.01)
+    strictly_in = lambda p, lo: ((p > lo + 1e-6) & (p < lo + 1 - 1e-6)).all(1)
+    assert not (strictly_in(points, -0.5) | strictly_in(points, 0.0)).any()  # none inside a cube
+    on_surface = np.isclose(np.abs(points).max(1), 0.5) | np.isclose(np.abs(points - 0.5).max(1), 0.5)
+    assert on_surface.all()
+    everything, _ = sp_sdf.sample_mesh(both, 40_000, seed=0, drop_inner=False)
+    assert len(everything) == 40_000
+
+
 def test_marching_cubes_of_an_analytic_sphere(tmp_path):
     res, r = 64, 0.6
     axis = np.linspace(-1, 1, res)
