@@ -72,23 +72,20 @@ class Settings:
     chunk: int = knob(2 ** 15, "points evaluated at once: memory grows with this, not with --batch", ge=1)
     # chosen on the creature; the official code's 1e-4 suits its 8000 steps of 250k points
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
-    lr_table: float = knob(3e-3, "Adam learning rate of the hash table, whose entries each see "
-                                 "few points per step", gt=0)
+    lr_table: float = knob(3e-3, "Adam learning rate of the hash table, whose rows each see few points", gt=0)
     seed: int = knob(0, "random seed: the same seed repeats a run on the same machine", ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
     # losses (6) and (10); a None is filled in by LOSS_PRESETS or SCHEDULE_PRESETS
-    loss: str = knob("siren-heat", "siren-heat: surface + normal + eikonal + heat, eq. (6) with the heat "
-                                   "loss (9) for the off-surface loss (5); siren: eq. (6); hotspot: "
-                                   "surface + eikonal + heat, eq. (10), needs no normals",
+    loss: str = knob("siren-heat", "siren-heat: eq. (6) with the heat loss (9) for the off-surface loss (5); "
+                                   "siren: (6); hotspot: (10), needs no normals",
                      choices=("siren-heat", "siren", "hotspot"))
     w_surface: float | None = knob(None, "weight of the surface loss (2) [hotspot 350, else 3e3]", ge=0)
     w_normal: float | None = knob(None, "weight of the normal loss (3) [hotspot 0, else 1e2]", ge=0)
     w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first [hotspot 3, else 5]", ge=0)
     w_offsurface: float | None = knob(None, "weight of the off-surface loss (5) [siren 1e2, else 0]", ge=0)
     w_heat: float | None = knob(None, "weight of the heat loss (9) at first [siren 0, else 40]", ge=0)
-    normal_form: str = knob("cos", "the normal loss (3) as 1 - cos(grad f, n), SIREN's and the official "
-                                   "code's, or as 1 - grad f . n, the report's formula",
-                            choices=("cos", "dot"))
+    normal_form: str = knob("cos", "the normal loss (3) as 1 - cos(grad f, n), the official code's, or as "
+                                   "1 - grad f . n, the report's formula", choices=("cos", "dot"))
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, else 3]", gt=0)
     # HotSpot's schedules (its configs/hotspot_nie.toml): a value is held for the first
@@ -96,18 +93,15 @@ class Settings:
     # the heat long-ranged, to clear false surfaces far from the data; the growing lambda
     # then sharpens it towards the distance (14)-(15).
     eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [hotspot 10, else 1]", gt=0)
-    eikonal_hold: float | None = knob(None, "... held for this part of training [hotspot 0.2, else 1]",
-                                      ge=0, le=1)
+    eikonal_hold: float | None = knob(None, "... held for this share [hotspot 0.2, else 1]", ge=0, le=1)
     heat_ramp: float | None = knob(None, "heat weight at the end / at first [siren 1, else 0.1]", gt=0)
-    heat_hold: float | None = knob(None, "... held for this part of training [siren 1, else 0.8]",
-                                   ge=0, le=1)
+    heat_hold: float | None = knob(None, "... held for this share [siren 1, else 0.8]", ge=0, le=1)
     lambda_ramp: float | None = knob(None, "lambda at the end / at first [siren 1, else 10]", gt=0)
-    lambda_hold: float | None = knob(None, "... held for this part of training [siren 1, else 0.2]",
-                                     ge=0, le=1)
+    lambda_hold: float | None = knob(None, "... held for this share [siren 1, else 0.2]", ge=0, le=1)
     # HotSpot's off-surface samples: half from a Gaussian where the shape is, weighted by
     # uniform / sampling density so that the heat term still estimates its integral (9)
-    off_gaussian: float | None = knob(None, "fraction of the off-surface points from N(0, off_sigma^2 I), "
-                                            "the rest uniform [siren 0, else 0.5]", ge=0, le=1)
+    off_gaussian: float | None = knob(None, "off-surface points from N(0, off_sigma^2 I), the rest uniform "
+                                            "[siren 0, else 0.5]", ge=0, le=1)
     off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis", gt=0, le=2)
     importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density")
     # stochastic preconditioning
@@ -144,8 +138,8 @@ class Settings:
     # the solid are no surface an SDF can have: fitted, they leave hollow specks inside
     drop_inner: bool = knob(True, "drop the points of a mesh that have its solid on both sides")
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
-    lipschitz: float = knob(2.0, "meshing computes f point by point only where the surface can be if "
-                                 "|grad f| <= this (0: at every grid point)", ge=0)
+    lipschitz: float = knob(2.0, "meshing computes f only where the surface can be if |grad f| <= this "
+                                 "(0: everywhere)", ge=0)
     up: str = knob("auto", "the previews' up axis; auto: y for an .obj (the OBJ convention), else z",
                    choices=("auto", "x", "y", "z"))
     samples: int = knob(100_000, "points sampled for each metric", ge=1, le=10_000_000)
@@ -168,14 +162,10 @@ class Settings:
 
 
 # The report's weights for (6); for (10) the official HotSpot code's (configs/hotspot_nie.toml)
-# but two. Heat 40: that code sums two estimates of the integral (9) (each sample over its own
-# component's pdf), so its 20 is our 40. Eikonal 3, not 1: in 500 steps the inside (which
-# the untrained field lacks) spreads from the data along the eikonal term, and with 1 the
-# bracket's far corners break off. No SP: with it the cage's hollow fills (tutorial, section 8.5).
-# siren-heat, the default, is (6) with HotSpot's heat term (HEAT_PART) for (5): (5) pushes
-# f away from 0 on both sides of a false surface, so it cannot move one, and a false inside
-# that forms in the cage's hollow stays; (9) is lowest where |f| is large: with SP it
-# empties the hollow (tutorial, section 6).
+# but heat 40 (it sums two estimates of (9), so its 20 is our 40) and eikonal 3 (with 1 the
+# inside, which spreads from the data, misses the bracket's far corners in 500 steps).
+# siren-heat, the default, is (6) with the heat term (9) for (5): (5) pushes f away from 0 on
+# both sides of a false surface, so it cannot move one; (9) can (tutorial, section 6).
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
                   noise="exp")
 HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
@@ -188,9 +178,8 @@ LOSS_PRESETS = {
                     eikonal_hold=0.2, w_offsurface=0.0, noise="none"),
 }
 # SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a
-# third: in 500 steps of 10k points, at 2 % the hash grid fits the data locally at once and
-# a false inside forms in the holes and hollows the shape surrounds; at 20 % the MLP fits
-# the coarse shape first (tutorial, section 6). constant and sine keep the report's values.
+# third: at 2 % and this budget the grid fits the data locally at once and false insides
+# form in holes; at 20 % the MLP fits the coarse shape first (tutorial, section 6).
 SCHEDULE_PRESETS = {
     "none": dict(alpha=0.0, sp_frac=0.0),
     "exp": dict(alpha=0.2, sp_frac=0.5),
@@ -240,12 +229,9 @@ MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
 
 def load_input(path, s: Settings) -> PointCloud:
     """Read an .xyz point cloud or sample a mesh; check it; normalise it."""
-    path = Path(path)
-    if path.is_dir():
-        raise UserError(f"{path}: is a folder, not a file")
+    path, suffix, gt = Path(path), Path(path).suffix.lower(), None
     if not path.is_file():
-        raise UserError(f"{path}: no such file")
-    suffix, gt = path.suffix.lower(), None
+        raise UserError(f"{path}: {'is a folder, not a file' if path.is_dir() else 'no such file'}")
     if suffix == ".xyz":
         points, normals = read_xyz(path)
     elif suffix in MESH_SUFFIXES:
@@ -264,8 +250,7 @@ def load_input(path, s: Settings) -> PointCloud:
     center, scale = (lo + hi) / 2, DIAGONAL / extent
     points = (points - center) * scale
     if s.input_noise > 0:  # the report's noisy-input experiment
-        rng = np.random.default_rng(s.seed)
-        points = points + rng.normal(0.0, s.input_noise * DIAGONAL, points.shape)
+        points = points + np.random.default_rng(s.seed).normal(0.0, s.input_noise * DIAGONAL, points.shape)
     return PointCloud(points.astype(np.float32), normals, center, float(scale), gt)
 
 
@@ -283,15 +268,10 @@ def read_xyz(path):
         raise UserError(first_bad_line(path))
     if data.size == 0:
         raise UserError(f"{path}: empty file (expected lines 'x y z' or 'x y z nx ny nz')")
-    if data.shape[1] not in (3, 6) or not np.isfinite(data).all():
-        raise UserError(first_bad_line(path))
-    normals = None
-    if data.shape[1] == 6:
-        length = np.linalg.norm(data[:, 3:], axis=1, keepdims=True)
-        if length.min() < 1e-12:
-            raise UserError(first_bad_line(path))  # names the line of the zero-length normal
-        normals = (data[:, 3:] / length).astype(np.float32)  # re-normalised
-    return data[:, :3], normals
+    width, length = data.shape[1], np.linalg.norm(data[:, 3:], axis=1, keepdims=True)  # of the normals
+    if width not in (3, 6) or not np.isfinite(data).all() or (width == 6 and length.min() < 1e-12):
+        raise UserError(first_bad_line(path))  # which names the line
+    return data[:, :3], (data[:, 3:] / length).astype(np.float32) if width == 6 else None  # re-normalised
 
 
 def first_bad_line(path):
@@ -878,8 +858,8 @@ def training_step(field, opt, points, normals, s: Settings, alpha, weights=None)
 
 
 # ----------------------------------------------------------------------------
-# Speed: two settings of the CPU's C runtime that make every training step faster,
-# and change nothing in the results.
+# Speed and memory: the CPU's C runtime set up for fast steps; settings that would not
+# fit in memory refused before anything runs.
 
 
 def speed_up_cpu():
@@ -896,18 +876,13 @@ def speed_up_cpu():
     mallopt(M_TRIM_THRESHOLD, 2 ** 31 - 1)  # and freed memory kept for reuse
 
 
-# ----------------------------------------------------------------------------
-# Memory: refuse settings that would not fit, before anything runs.
-
-
 def memory_needed(s: Settings, dim=3):
     """Roughly the bytes a run needs beyond Python and PyTorch, by part: `chunk`, what a chunk
     keeps for the backward pass (per point 16 F + 32 bytes for each corner of every level, 36
     per hidden unit, 1.6x that for the plain field, as tests/bench.py measures); `batch`, its
     points, normals and noise; `parameters`, five times over (values, gradient, Adam's two
     averages, the summed table gradient); `meshing`, the grid three times."""
-    per_point = s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers
-    per_point *= 1 if s.fast else 1.6
+    per_point = (s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers) * (1 if s.fast else 1.6)
     table = s.features * s.levels * min(2 ** s.log2_table, (s.finest_res + 1) ** dim)
     mlp = (dim + s.levels * s.features + s.hidden * (s.layers + 1)) * s.hidden
     return dict(chunk=min(s.chunk, 2 * s.batch) * per_point, batch=200 * s.batch,
@@ -918,10 +893,6 @@ MEMORY_PARTS = dict(  # what each part of memory_needed() is, and the options th
     chunk=("the chunks", "--chunk"), batch=("the batch", "--batch"),
     parameters=("the parameters and Adam's state", "--log2-table, --levels or --features"),
     meshing=("the grid", "--resolution"))
-
-
-def gigabytes(n):
-    return f"{n / 2 ** 30:.1f} GB"
 
 
 def memory_available(device):
@@ -938,25 +909,14 @@ def memory_available(device):
 
 def check_memory(s: Settings, device, dim=3):
     """Refuse settings that would not fit: training on the device, meshing on the CPU."""
-    need = memory_needed(s, dim)
-    meshing = f"meshing at --resolution {s.resolution}"
+    need, gb = memory_needed(s, dim), lambda n: f"{n / 2 ** 30:.1f} GB"
     for what, parts, where in (("training", ("chunk", "batch", "parameters"), device),
-                               (meshing, ("meshing",), torch.device("cpu"))):
+                               (f"meshing at --resolution {s.resolution}", ("meshing",), torch.device("cpu"))):
         total, available = sum(need[p] for p in parts), memory_available(where)
         if available is not None and total > available:
             name, options = MEMORY_PARTS[biggest := max(parts, key=need.get)]
-            raise UserError(f"{what} needs about {gigabytes(total)} of memory, {gigabytes(need[biggest])} "
-                            f"of it for {name}, but {where.type} has {gigabytes(available)} available: "
-                            f"lower {options}")
-
-
-def out_of_memory(s: Settings, device, dim=3):
-    """The error line for running out of memory all the same."""
-    parts = ", ".join(f"{MEMORY_PARTS[p][0]} {gigabytes(v)}" for p, v in memory_needed(s, dim).items())
-    available = memory_available(device)
-    have = "" if available is None else f"; {gigabytes(available)} available now"
-    return (f"out of memory on {device.type} (estimated: {parts}{have}): "
-            f"lower --chunk, --resolution or --log2-table")
+            raise UserError(f"{what} needs about {gb(total)} of memory, {gb(need[biggest])} of it for {name}, "
+                            f"but {where.type} has {gb(available)} available: lower {options}")
 
 
 # ----------------------------------------------------------------------------
@@ -1041,19 +1001,15 @@ def mesh_metrics(pred, gt, samples=100_000, seed=0):
     the other, `hausdorff`, the largest, `iou`, the volume IoU of their insides, `components`,
     pred's pieces. Distances are exact (to triangles, so a mesh against itself gives 0); [1]'s
     eval.py measures to the nearest of 5M samples, which reads about 0.5 sqrt(area / 5M) higher."""
+    import trimesh
     center, scale = gt.bounds.mean(0), 1 / np.linalg.norm(gt.extents)
-    pred, gt = scaled(pred, center, scale), scaled(gt, center, scale)
+    pred, gt = [trimesh.Trimesh((m.vertices - center) * scale, m.faces, process=False) for m in (pred, gt)]
     to_gt = surface_distances(pred, gt, samples, seed)
     to_pred = surface_distances(gt, pred, samples, seed + 1)
     return dict(chamfer=float((to_gt.mean() + to_pred.mean()) / 2),
                 hausdorff=float(max(to_gt.max(), to_pred.max())),
                 iou=volume_iou(pred, gt, samples, seed),
                 components=components(pred), samples=samples)
-
-
-def scaled(mesh, center, scale):
-    import trimesh
-    return trimesh.Trimesh((mesh.vertices - center) * scale, mesh.faces, process=False)
 
 
 def surface_distances(a, b, samples, seed):
@@ -1087,13 +1043,8 @@ def inside(mesh, points):
 def components(mesh):
     """Number of connected pieces, where faces that share a vertex are connected (as
     neighbours do in marching-cubes meshes and PLY files). Floating blobs show up here."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    faces, n_vertices = mesh.faces, len(mesh.vertices)
-    edges = coo_matrix((np.ones(2 * len(faces)), (faces[:, :2].ravel(), faces[:, 1:].ravel())),
-                       shape=(n_vertices, n_vertices))
-    _, label = connected_components(edges, directed=False)
-    return len(np.unique(label[faces[:, 0]]))  # pieces with faces, not lone vertices
+    import trimesh
+    return len(trimesh.graph.connected_components(mesh.edges, min_len=1))  # lone vertices: none
 
 
 # ----------------------------------------------------------------------------
@@ -1412,7 +1363,8 @@ def make_parser():
     parser.add_argument("--out", help="output folder (default: out/<input name>/)")
     parser.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input (default: "
                                      "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
-    parser.add_argument("--compare", type=comma_list, metavar="RUN,RUN",
+    parser.add_argument("--compare", type=lambda text: [v.strip() for v in text.split(",") if v.strip()],
+                        metavar="RUN,RUN",
                         help="runs with the same seed and data, each an SP schedule (none, exp, constant, "
                              "sine), a loss (siren-heat, siren, hotspot) or both (siren+none); "
                              "writes compare.md and compare.png")
@@ -1474,10 +1426,6 @@ def parse_args(argv):
         except ValueError as e:
             raise UserError(f"--compare: {e}" if change else str(e))
     return variants, input_path, out or str(Path("out") / Path(input_path).stem), gt
-
-
-def comma_list(text):
-    return [v.strip() for v in text.split(",") if v.strip()]
 
 
 def run(cloud: PointCloud, s: Settings, out, input_path):
@@ -1568,7 +1516,9 @@ def main(argv=None):
         if not (isinstance(e, (MemoryError, torch.OutOfMemoryError)) or "can't allocate memory" in str(e)
                 or "out of memory" in str(e)):
             raise
-        print(f"error: {out_of_memory(s, device)}", file=sys.stderr)
+        parts = ", ".join(f"{MEMORY_PARTS[p][0]} {v / 2 ** 30:.1f} GB" for p, v in memory_needed(s).items())
+        print(f"error: out of memory on {device.type} (estimated: {parts}): lower --chunk, --resolution "
+              f"or --log2-table", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         print("error: interrupted; the outputs written so far are complete", file=sys.stderr)
