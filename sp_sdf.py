@@ -100,8 +100,8 @@ class Settings:
     lambda_hold: float | None = knob(None, "... held for this share [siren 1, else 0.2]", ge=0, le=1)
     # HotSpot's off-surface samples: half from a Gaussian where the shape is, weighted by
     # uniform / sampling density so that the heat term still estimates its integral (9)
-    off_gaussian: float | None = knob(None, "off-surface points from N(0, off_sigma^2 I), the rest uniform "
-                                            "[siren 0, else 0.5]", ge=0, le=1)
+    off_gaussian: float | None = knob(None, "fraction of the off-surface points from N(0, off_sigma^2 I) "
+                                            "(the rest uniform) [siren 0, else 0.5]", ge=0, le=1)
     off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis", gt=0, le=2)
     importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density")
     # stochastic preconditioning
@@ -163,7 +163,8 @@ class Settings:
 
 # The report's weights for (6); for (10) the official HotSpot code's (configs/hotspot_nie.toml)
 # but heat 40 (it sums two estimates of (9), so its 20 is our 40) and eikonal 3 (with 1 the
-# inside, which spreads from the data, misses the bracket's far corners in 500 steps).
+# inside, which spreads from the data, misses the bracket's far corners in 500 steps), and no
+# SP, with which the cage's hollow fills (tutorial, section 8.5).
 # siren-heat, the default, is (6) with the heat term (9) for (5): (5) pushes f away from 0 on
 # both sides of a false surface, so it cannot move one; (9) can (tutorial, section 6).
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
@@ -882,7 +883,8 @@ def memory_needed(s: Settings, dim=3):
     per hidden unit, 1.6x that for the plain field, as tests/bench.py measures); `batch`, its
     points, normals and noise; `parameters`, five times over (values, gradient, Adam's two
     averages, the summed table gradient); `meshing`, the grid three times."""
-    per_point = (s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers) * (1 if s.fast else 1.6)
+    per_point = s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers
+    per_point *= 1 if s.fast else 1.6
     table = s.features * s.levels * min(2 ** s.log2_table, (s.finest_res + 1) ** dim)
     mlp = (dim + s.levels * s.features + s.hidden * (s.layers + 1)) * s.hidden
     return dict(chunk=min(s.chunk, 2 * s.batch) * per_point, batch=200 * s.batch,
@@ -910,13 +912,14 @@ def memory_available(device):
 def check_memory(s: Settings, device, dim=3):
     """Refuse settings that would not fit: training on the device, meshing on the CPU."""
     need, gb = memory_needed(s, dim), lambda n: f"{n / 2 ** 30:.1f} GB"
+    meshing = f"meshing at --resolution {s.resolution}"
     for what, parts, where in (("training", ("chunk", "batch", "parameters"), device),
-                               (f"meshing at --resolution {s.resolution}", ("meshing",), torch.device("cpu"))):
+                               (meshing, ("meshing",), torch.device("cpu"))):
         total, available = sum(need[p] for p in parts), memory_available(where)
         if available is not None and total > available:
             name, options = MEMORY_PARTS[biggest := max(parts, key=need.get)]
-            raise UserError(f"{what} needs about {gb(total)} of memory, {gb(need[biggest])} of it for {name}, "
-                            f"but {where.type} has {gb(available)} available: lower {options}")
+            raise UserError(f"{what} needs about {gb(total)} of memory, {gb(need[biggest])} of it for "
+                            f"{name}, but {where.type} has {gb(available)} available: lower {options}")
 
 
 # ----------------------------------------------------------------------------
@@ -1517,8 +1520,10 @@ def main(argv=None):
                 or "out of memory" in str(e)):
             raise
         parts = ", ".join(f"{MEMORY_PARTS[p][0]} {v / 2 ** 30:.1f} GB" for p, v in memory_needed(s).items())
-        print(f"error: out of memory on {device.type} (estimated: {parts}): lower --chunk, --resolution "
-              f"or --log2-table", file=sys.stderr)
+        available = memory_available(device)
+        have = "" if available is None else f"; {available / 2 ** 30:.1f} GB available now"
+        print(f"error: out of memory on {device.type} (estimated: {parts}{have}): lower --chunk, "
+              f"--resolution or --log2-table", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         print("error: interrupted; the outputs written so far are complete", file=sys.stderr)
