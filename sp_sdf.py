@@ -238,6 +238,9 @@ def load_input(path, s: Settings) -> PointCloud:
     elif suffix in MESH_SUFFIXES:
         gt = read_mesh(path)
         points, normals = sample_mesh(gt, s.mesh_points, s.seed, s.drop_inner)
+        if len(points) == 0:
+            raise UserError(f"{path}: every sampled point has the mesh's solid on both sides "
+                            f"(--no-drop-inner keeps them)")
     else:
         raise UserError(f"{path}: unsupported extension {path.suffix!r} "
                         f"(expected .xyz or a mesh: {' '.join(MESH_SUFFIXES)})")
@@ -1040,7 +1043,9 @@ def inside(mesh, points):
     seen from the point, over 4 pi) is above 0.5. Unlike ray casting it needs no watertight
     mesh: near a hole (the scanned bunny's bottom) it goes smoothly from 1 to 0."""
     import igl
-    return igl.fast_winding_number(mesh.vertices, mesh.faces.astype(np.int64), points) > 0.5
+    center = mesh.bounds.mean(0)  # the fast winding number loses digits far from the origin
+    faces = mesh.faces.astype(np.int64)
+    return igl.fast_winding_number(mesh.vertices - center, faces, points - center) > 0.5
 
 
 def components(mesh):

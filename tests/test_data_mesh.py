@@ -55,22 +55,45 @@ def test_mesh_inputs_are_sampled_with_outward_normals(tmp_path, suffix):
     assert np.allclose(cloud.normals[np.arange(3000), axis], np.sign(local[np.arange(3000), axis]))
 
 
-def test_points_inside_an_overlapping_part_are_dropped(tmp_path):
-    # two unit cubes, one pushed into the other by half its size along each axis: a quarter
-    # of three faces of each lies inside the other cube, 1.5 of the 12 units of area
-    a = trimesh.creation.box(extents=(1, 1, 1))
-    b = trimesh.creation.box(extents=(1, 1, 1))
+def overlapping_cubes(shift=(0, 0, 0)):
+    """Two unit cubes, one pushed into the other by half its size along each axis: a quarter
+    of three faces of each lies inside the other cube, 1.5 of the 12 units of area."""
+    a, b = trimesh.creation.box(extents=(1, 1, 1)), trimesh.creation.box(extents=(1, 1, 1))
     b.apply_translation((0.5, 0.5, 0.5))
     both = trimesh.util.concatenate([a, b])
-    points, normals = sp_sdf.sample_mesh(both, 40_000, seed=0)
-    kept = len(points) / 40_000
-    assert kept == pytest.approx(1 - 1.5 / 12, abs=0.01)
+    both.apply_translation(shift)
+    return both
+
+
+@pytest.mark.parametrize("shift", [(0, 0, 0), (1e6, -2e6, 3e5)])
+def test_points_inside_an_overlapping_part_are_dropped(shift):
+    points, normals = sp_sdf.sample_mesh(overlapping_cubes(shift), 40_000, seed=0)
+    points = points - shift
+    assert len(points) / 40_000 == pytest.approx(1 - 1.5 / 12, abs=0.01)
     strictly_in = lambda p, lo: ((p > lo + 1e-6) & (p < lo + 1 - 1e-6)).all(1)
     assert not (strictly_in(points, -0.5) | strictly_in(points, 0.0)).any()  # none inside a cube
     on_surface = np.isclose(np.abs(points).max(1), 0.5) | np.isclose(np.abs(points - 0.5).max(1), 0.5)
     assert on_surface.all()
-    everything, _ = sp_sdf.sample_mesh(both, 40_000, seed=0, drop_inner=False)
-    assert len(everything) == 40_000
+
+
+def test_load_input_drops_inner_points_unless_told_not_to(tmp_path):
+    path = tmp_path / "cubes.ply"
+    overlapping_cubes().export(path)
+    kept = len(sp_sdf.load_input(path, sp_sdf.Settings(mesh_points=8000)).points)
+    assert kept / 8000 == pytest.approx(1 - 1.5 / 12, abs=0.02)
+    assert len(sp_sdf.load_input(path, sp_sdf.Settings(mesh_points=8000, drop_inner=False)).points) == 8000
+
+
+def test_a_mesh_whose_samples_are_all_inner_is_one_error_line(tmp_path, capsys):
+    # a cube holding 500 copies of a smaller one: nearly all of the area is inside the solid
+    inner = [trimesh.creation.box(extents=(0.9, 0.9, 0.9)) for _ in range(500)]
+    path = tmp_path / "nested.ply"
+    trimesh.util.concatenate([trimesh.creation.box(extents=(1, 1, 1)), *inner]).export(path)
+    with pytest.raises(SystemExit) as e:
+        sp_sdf.main([str(path), "--mesh-points", "1", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.startswith("error: ") and "--no-drop-inner" in err, err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_marching_cubes_of_an_analytic_sphere(tmp_path):
