@@ -900,6 +900,10 @@ MEMORY_PARTS = dict(  # what each part of memory_needed() is, and the options th
     meshing=("the grid", "--resolution"))
 
 
+def gigabytes(n):
+    return f"{n / 2 ** 30:.1f} GB"
+
+
 def memory_available(device):
     """Free bytes: the GPU's own for CUDA, else Linux's MemAvailable (None if unknown)."""
     if device.type == "cuda":
@@ -914,15 +918,25 @@ def memory_available(device):
 
 def check_memory(s: Settings, device, dim=3):
     """Refuse settings that would not fit: training on the device, meshing on the CPU."""
-    need, gb = memory_needed(s, dim), lambda n: f"{n / 2 ** 30:.1f} GB"
+    need = memory_needed(s, dim)
     meshing = f"meshing at --resolution {s.resolution}"
     for what, parts, where in (("training", ("chunk", "batch", "parameters"), device),
                                (meshing, ("meshing",), torch.device("cpu"))):
         total, available = sum(need[p] for p in parts), memory_available(where)
         if available is not None and total > available:
             name, options = MEMORY_PARTS[biggest := max(parts, key=need.get)]
-            raise UserError(f"{what} needs about {gb(total)} of memory, {gb(need[biggest])} of it for "
-                            f"{name}, but {where.type} has {gb(available)} available: lower {options}")
+            raise UserError(f"{what} needs about {gigabytes(total)} of memory, {gigabytes(need[biggest])} "
+                            f"of it for {name}, but {where.type} has {gigabytes(available)} available: "
+                            f"lower {options}")
+
+
+def out_of_memory(s: Settings, device, dim=3):
+    """The error line for running out of memory all the same."""
+    parts = ", ".join(f"{MEMORY_PARTS[p][0]} {gigabytes(v)}" for p, v in memory_needed(s, dim).items())
+    available = memory_available(device)
+    have = "" if available is None else f"; {gigabytes(available)} available now"
+    return (f"out of memory on {device.type} (estimated: {parts}{have}): "
+            f"lower --chunk, --resolution or --log2-table")
 
 
 # ----------------------------------------------------------------------------
@@ -1183,9 +1197,9 @@ def render_views(mesh, views, size=320, supersample=2, up="z", seed=0):
     projected = [vertices @ rotation[:2].T for rotation in cameras]  # (right, up)
     pixel = max(np.ptp(p, axis=0).max() for p in projected) / (0.92 * side)
     middles = [(p.min(0) + p.max(0)) / 2 for p in projected]  # of each picture
-    shades = []  # each face's brightness in each view, seen from the front or from behind
-    for rotation in cameras:
-        normal = turn(mesh.face_normals) @ rotation.T
+    face_normals, shades = turn(mesh.face_normals), []  # shades: each face's brightness per view
+    for rotation in cameras:  # seen from the front or from behind
+        normal = face_normals @ rotation.T
         normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]
         shades.append(0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1))
     triangles = vertices[mesh.faces].astype(np.float32)
@@ -1524,11 +1538,7 @@ def main(argv=None):
         if not (isinstance(e, (MemoryError, torch.OutOfMemoryError)) or "can't allocate memory" in str(e)
                 or "out of memory" in str(e)):
             raise
-        parts = ", ".join(f"{MEMORY_PARTS[p][0]} {v / 2 ** 30:.1f} GB" for p, v in memory_needed(s).items())
-        available = memory_available(device)
-        have = "" if available is None else f"; {available / 2 ** 30:.1f} GB available now"
-        print(f"error: out of memory on {device.type} (estimated: {parts}{have}): lower --chunk, "
-              f"--resolution or --log2-table", file=sys.stderr)
+        print(f"error: {out_of_memory(s, device)}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         print("error: interrupted; the outputs written so far are complete", file=sys.stderr)

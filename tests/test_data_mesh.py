@@ -67,7 +67,7 @@ def overlapping_cubes(shift=(0, 0, 0)):
 
 @pytest.mark.parametrize("shift", [(0, 0, 0), (1e6, -2e6, 3e5)])
 def test_points_inside_an_overlapping_part_are_dropped(shift):
-    points, normals = sp_sdf.sample_mesh(overlapping_cubes(shift), 40_000, seed=0)
+    points, _ = sp_sdf.sample_mesh(overlapping_cubes(shift), 40_000, seed=0)
     points = points - shift
     assert len(points) / 40_000 == pytest.approx(1 - 1.5 / 12, abs=0.01)
     strictly_in = lambda p, lo: ((p > lo + 1e-6) & (p < lo + 1 - 1e-6)).all(1)
