@@ -70,10 +70,11 @@ class Settings:
     iters: int = knob(500, "training steps (the report: 500)", ge=1)
     batch: int = knob(10_000, "surface points per step, as many off-surface ones (the report: 250k)", ge=1)
     chunk: int = knob(2 ** 15, "points evaluated at once: memory grows with this, not with --batch", ge=1)
-    # chosen on the creature; the official code's 1e-4 suits its 8000 steps of 250k points
+    # the official code's 1e-4 suits its 8000 steps of 250k points
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
-    lr_table: float = knob(3e-3, "Adam learning rate of the hash table, whose rows each see few points", gt=0)
-    seed: int = knob(0, "random seed: the same seed repeats a run on the same machine", ge=0, le=2 ** 32 - 1)
+    lr_table: float | None = knob(None, "the hash table's Adam learning rate [hotspot 3e-3, else 1e-3]", gt=0)
+    seed: int = knob(0, "random seed: the same seed repeats a run on the same machine, to rounding",
+                    ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
     # losses (6) and (10); a None is filled in by LOSS_PRESETS or SCHEDULE_PRESETS
     loss: str = knob("siren-heat", "siren-heat: eq. (6) with the heat loss (9) for the off-surface loss (5); "
@@ -115,7 +116,7 @@ class Settings:
     sine_cycles: float = knob(5.0, "sine: number of oscillations N_osc during the SP phase", ge=0)
     alpha_final: float = knob(0.0, "sine: alpha_final of the report's formula (diagonal fraction)", ge=0)
     # the field; 2^16 table rows, not the official 2^19: in 500 steps of 10k points the
-    # larger table fits no better, and the smaller one stays in the CPU's caches
+    # larger table fits about as well (tutorial, 6), and the smaller one stays in the CPU's caches
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
     log2_table: int = knob(16, "log2 of the hash-table rows per level (the official code: 19)", ge=4, le=24)
@@ -167,8 +168,11 @@ class Settings:
 # SP, with which the cage's hollow fills (tutorial, section 8.5).
 # siren-heat, the default, is (6) with the heat term (9) for (5): (5) pushes f away from 0 on
 # both sides of a false surface, so it cannot move one; (9) can (tutorial, section 6).
+# The table learns at 1e-3 under (6), as the MLP: at 3e-3 it leaves specks of false surface
+# where a mesh's parts overlap (the cow's head); (10), without the normal term, needs 3e-3 to
+# empty the cage's hollow in 500 steps.
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
-                  noise="exp")
+                  noise="exp", lr_table=1e-3)
 HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
                  lambda_hold=0.2, off_gaussian=0.5)
 LOSS_PRESETS = {
@@ -176,7 +180,7 @@ LOSS_PRESETS = {
     "siren": dict(**SIREN_PART, w_offsurface=1e2, w_heat=0.0, heat_lambda=15.0, heat_ramp=1.0, heat_hold=1.0,
                   lambda_ramp=1.0, lambda_hold=1.0, off_gaussian=0.0),
     "hotspot": dict(**HEAT_PART, w_surface=350.0, w_normal=0.0, w_eikonal=3.0, eikonal_ramp=10.0,
-                    eikonal_hold=0.2, w_offsurface=0.0, noise="none"),
+                    eikonal_hold=0.2, w_offsurface=0.0, noise="none", lr_table=3e-3),
 }
 # SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a
 # third: at 2 % and this budget the grid fits the data locally at once and false insides
