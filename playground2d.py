@@ -37,27 +37,22 @@ import sp_sdf
 # Shapes with exact signed distances. A shape is a union of disjoint parts (polygons,
 # disks, rings); for disjoint parts the SDF of the union is the minimum of theirs.
 
-
 def polygon(*xy):
     """A simple polygon, its vertices stored counter-clockwise (positive signed area)."""
     xy = np.array(xy, dtype=np.float64)
     area = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1]) / 2
     return ("polygon", xy if area > 0 else xy[::-1])
 
-
 def disk(cx, cy, r):
     return ("disk", (cx, cy, r))
 
-
 def ring(cx, cy, r_in, r_out):
     return ("ring", (cx, cy, r_in, r_out))
-
 
 def star(points=5, r_out=0.75, r_in=0.32):
     angle = np.pi / 2 + np.arange(2 * points) * np.pi / points
     radius = np.where(np.arange(2 * points) % 2 == 0, r_out, r_in)
     return polygon(*np.stack([radius * np.cos(angle), radius * np.sin(angle)], 1))
-
 
 def comb(teeth=4, gap=0.06):
     """A bar with teeth pointing down, narrow gaps between them: thin walls."""
@@ -71,7 +66,6 @@ def comb(teeth=4, gap=0.06):
     xy += [(0.65, 0.55)]
     return polygon(*xy)
 
-
 SHAPES = {
     "circle": ("a disk: the simplest case", [disk(0, 0, 0.6)]),
     "square": ("sharp corners", [polygon((-0.55, -0.55), (0.55, -0.55), (0.55, 0.55), (-0.55, 0.55))]),
@@ -83,7 +77,6 @@ SHAPES = {
     "comb": ("thin teeth, narrow gaps", [comb()]),
     "rings": ("nested rings: a hole inside a hole", [ring(0, 0, 0.5, 0.72), ring(0, 0, 0.12, 0.3)]),
 }
-
 
 def part_sdf(part, p):
     kind, data = part
@@ -100,11 +93,9 @@ def part_sdf(part, p):
     dist = np.linalg.norm(p[:, None] - (a + t[..., None] * ab), axis=-1).min(1)
     return np.where(MplPath(data).contains_points(p), -dist, dist)
 
-
 def exact_sdf(shape, p):
     """The signed distance of the points p (N, 2) to a shape: negative inside."""
     return np.min([part_sdf(part, p) for part in SHAPES[shape][1]], axis=0)
-
 
 def boundary_points(shape, n, seed=0):
     """n points spread uniformly along the shape's boundary, with outward normals."""
@@ -130,7 +121,6 @@ def boundary_points(shape, n, seed=0):
         points[mask], normals[mask] = sample(rng.random(mask.sum()))
     return points.astype(np.float32), normals.astype(np.float32)
 
-
 # ----------------------------------------------------------------------------
 # Fitting: sp_sdf's training loop on a 2D point cloud (already in the box [-1, 1]^2).
 
@@ -142,17 +132,14 @@ SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=1000,
                 init_radius=0.5, loss="siren")  # SIREN's losses (6), as in the report's experiments
 GRID = 256  # the exact and the learned field are compared on GRID x GRID points
 
-
 def fit_2d(shape, s):
     cloud = sp_sdf.PointCloud(*boundary_points(shape, 5000, s.seed), np.zeros(2), 1.0)
     return sp_sdf.train(cloud, s, progress=False)[0]
-
 
 def grid_points(n=GRID):
     axis = np.linspace(-1, 1, n)
     u, v = np.meshgrid(axis, axis, indexing="ij")
     return np.stack([u.ravel(), v.ravel()], 1)
-
 
 @functools.lru_cache
 def exact_grid(shape, n=GRID):
@@ -160,7 +147,6 @@ def exact_grid(shape, n=GRID):
     exact = exact_sdf(shape, grid_points(n)).reshape(n, n)
     exact.setflags(write=False)  # shared by its callers
     return exact
-
 
 @torch.no_grad()
 def field_on_grid(field, n=GRID, alpha=0.0, samples=1):
@@ -172,13 +158,11 @@ def field_on_grid(field, n=GRID, alpha=0.0, samples=1):
     f = sum(field(x, sp_sdf.sp_noise(x, alpha)) for _ in range(samples)) / samples
     return f.numpy().reshape(n, n)
 
-
 def zero_contour(values):
     """The zero level set of a grid [-1, 1]^2 as points, by scikit-image."""
     from skimage.measure import find_contours
     lines = find_contours(values, 0.0)
     return np.concatenate(lines) / (values.shape[0] - 1) * 2 - 1 if lines else np.zeros((0, 2))
-
 
 def metrics_2d(shape, values):
     """The learned field on the grid against the exact one: IoU of the insides in the box
@@ -200,10 +184,8 @@ def metrics_2d(shape, values):
     return dict(iou=iou, chamfer=chamfer, hausdorff=hausdorff,
                 error_near=error[np.abs(exact) < 0.05].mean(), error_box=error.mean())
 
-
 # ----------------------------------------------------------------------------
 # Pictures.
-
 
 def field_panel(ax, values, shape, title):
     """One fitted field: colours by sp_sdf's convention (blue inside, red outside),
@@ -217,7 +199,6 @@ def field_panel(ax, values, shape, title):
     ax.set_title(title, fontsize=9)
     ax.set(xticks=[-1, 0, 1], yticks=[-1, 0, 1])
     return image, ticks
-
 
 def panels(fields, shape, path, suptitle):
     """A row of field panels with one colour bar each and a legend for the lines."""
@@ -234,13 +215,11 @@ def panels(fields, shape, path, suptitle):
     fig.suptitle(suptitle, fontsize=10)
     save(fig, path, rect=(0, 0.07, 1, 1))
 
-
 def save(fig, path, rect=(0, 0, 1, 1)):
     """Lay the figure out within `rect` (of the figure, for a legend below) and write it."""
     fig.tight_layout(rect=rect)
     sp_sdf.write_atomic(path, lambda tmp: fig.savefig(tmp, format="png"))
     sp_sdf.pyplot().close(fig)
-
 
 # ----------------------------------------------------------------------------
 # The experiments. Each returns its metrics rows.
@@ -254,18 +233,15 @@ LOSS_VARIANTS = {  # sp_sdf's loss presets, with terms switched off
     "heat, no eikonal": {**HOTSPOT, "w_eikonal": 0},
 }
 
-
 # The line [-2, 2], and a field four levels deep on it (sp_sdf's box [-1, 1] holds x / 2).
 LINE_X = np.linspace(-2, 2, 401)
 LINE = dict(levels=4, log2_table=10, base_res=4, finest_res=32, hidden=32, batch=256, iters=300,
             device="cpu")
 
-
 def zigzag(x):
     """Another solution of |f'| = 1 with f(-1) = f(1) = 0: equal to |x| - 1 for |x| >= 1/2,
     it folds back to 0 at x = 0 instead of reaching -1 there."""
     return np.abs(np.abs(x) - 0.5) - 0.5
-
 
 def fit_line(s, seeds, sphere_start=False):
     """f on LINE_X for S = {-1, +1} from each seed's start, in x's units: PyTorch's random
@@ -282,7 +258,6 @@ def fit_line(s, seeds, sphere_start=False):
         with torch.no_grad():
             curves.append(2 * field(torch.from_numpy(LINE_X / 2).float()[:, None]).numpy())
     return curves
-
 
 def experiment_nonunique(args, out):
     plt = sp_sdf.pyplot()
@@ -326,11 +301,9 @@ def experiment_nonunique(args, out):
           "|f'| = 1 almost everywhere and f = 0 on S. Right, 5 random starts of each loss.")
     return rows
 
-
 def settings_2d(args, **kw):
     return sp_sdf.Settings(**{**SMALL_2D, "seed": args.seed, **({"iters": args.iters} if args.iters else {}),
                               **kw})
-
 
 def experiment_losses(args, out):
     shape = args.shape or "star"
@@ -342,7 +315,6 @@ def experiment_losses(args, out):
     panels(fields, shape, out / f"losses-{shape}.png", f"{shape}: each combination of loss terms, no SP")
     print(f"losses-{shape}.png: the learned SDF of {shape!r} for each loss (the report's Fig. 9)")
     return rows
-
 
 def experiment_sp(args, out):
     plt = sp_sdf.pyplot()
@@ -377,7 +349,6 @@ def experiment_sp(args, out):
     print("sp-schedules.png: alpha against the step for each schedule")
     return rows
 
-
 def experiment_encoding(args, out):
     """What the hash grid stores: the first feature of four levels of a fitted shape,
     the cells of the coarse levels drawn, and one lookup: a point and its cell's corners."""
@@ -411,10 +382,8 @@ def experiment_encoding(args, out):
     print("encoding-levels.png: what the levels of the hash grid store")
     return []
 
-
 EXPERIMENTS = {"nonunique": experiment_nonunique, "losses": experiment_losses, "sp": experiment_sp,
                "encoding": experiment_encoding}
-
 
 def metrics_table(rows):
     columns = ["experiment", "shape", "variant", "iou", "chamfer", "hausdorff", "error_near",
@@ -425,10 +394,8 @@ def metrics_table(rows):
     lines += ["| " + " | ".join(cell(r.get(c)) for c in used) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
-
 # ----------------------------------------------------------------------------
 # Command line.
-
 
 def parse_args(argv):
     parser = sp_sdf.ArgumentParser(description=__doc__.split("\n\n")[0].strip(),
@@ -450,7 +417,6 @@ def parse_args(argv):
     if not 0 <= args.seed < 2 ** 32:
         parser.error(f"--seed must be in [0, 2^32), got {args.seed}")
     return args
-
 
 def main(argv=None):
     try:
@@ -476,7 +442,6 @@ def main(argv=None):
     if args.show:
         show(out)
 
-
 def show(out):
     plt = sp_sdf.pyplot()
     for backend in ("macosx", "QtAgg", "TkAgg"):  # whichever this machine can open
@@ -493,7 +458,6 @@ def show(out):
         plt.imshow(plt.imread(path))
         plt.axis("off")
     plt.show()
-
 
 if __name__ == "__main__":
     main()

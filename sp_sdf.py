@@ -1,32 +1,25 @@
 """
 sp_sdf.py: fit a neural signed distance field (SDF) to a point cloud, in one file.
 
-The field is a multiresolution hash encoding [2] followed by a small MLP. It is
-trained with the SIREN losses [3] (surface, normal, eikonal, off-surface), the HotSpot
-heat loss [4], or by default SIREN's with the heat loss for the off-surface one, and
-with stochastic preconditioning (SP) [1]: during the first part of training the hash
-grid is queried at x + noise, which turns the optimisation of a sharp field into that
-of a blurred one. The surface is then extracted with marching cubes.
+The field is a multiresolution hash encoding [2] followed by a small MLP. It is trained with
+the SIREN losses [3] (surface, normal, eikonal, off-surface), the HotSpot heat loss [4], or by
+default SIREN's with the heat loss for the off-surface one, and with stochastic preconditioning
+(SP) [1]: during the first part of training the hash grid is queried at x + noise, which turns
+the optimisation of a sharp field into that of a blurred one. Marching cubes extracts the surface.
 
-Equation numbers (2)-(15) refer to the report this project reimplements
-("Stochastic Preconditioning for Neural Field Optimization: An Experimental Study").
+Equation numbers (2)-(15) refer to the report this project reimplements ("Stochastic
+Preconditioning for Neural Field Optimization: An Experimental Study").
 
     python sp_sdf.py                            # fit a shipped shape (shapes/)
     python sp_sdf.py bunny.xyz --noise sine     # SIREN-format x y z nx ny nz
     python sp_sdf.py mesh.obj --loss hotspot    # a mesh is sampled into points
 
 References
-[1] Ling, Nimier-David, Jacobson, Sharp. Stochastic preconditioning for neural field
-    optimization. ACM TOG 44(4), 2025.
-[2] Mueller, Evans, Schied, Keller. Instant neural graphics primitives with a
-    multiresolution hash encoding. ACM TOG 41(4), 2022.
-[3] Sitzmann et al. Implicit neural representations with periodic activation functions
-    (SIREN). NeurIPS 2020.
-[4] Wang et al. HotSpot: signed distance function optimization with an asymptotically
-    sufficient condition. CVPR 2025.
-[5] Jacobson, Kavan, Sorkine-Hornung. Robust inside-outside segmentation using
-    generalized winding numbers. ACM TOG 32(4), 2013; Barill et al., fast winding
-    numbers for soups and clouds, ACM TOG 37(4), 2018.
+[1] Ling et al. Stochastic preconditioning for neural field optimization. ACM TOG 44(4), 2025.
+[2] Mueller et al. Instant neural graphics primitives with a multiresolution hash encoding. TOG 2022.
+[3] Sitzmann et al. Implicit neural representations with periodic activation functions. NeurIPS 2020.
+[4] Wang et al. HotSpot: SDF optimization with an asymptotically sufficient condition. CVPR 2025.
+[5] Jacobson et al. Robust inside-outside segmentation using generalized winding numbers. TOG 2013.
 """
 import argparse
 import csv
@@ -51,18 +44,15 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-HERE = Path(__file__).resolve().parent
-DEFAULT_INPUT = HERE / "shapes" / "creature.xyz"
+DEFAULT_INPUT = Path(__file__).resolve().parent / "shapes" / "creature.xyz"
 DIAGONAL = 1.9  # inputs are scaled so that their bounding-box diagonal is this long
 
 # ----------------------------------------------------------------------------
 # Settings: every knob of the method, with its reason. The CLI is made from it.
 
-
 def knob(default, help, choices=None, ge=None, gt=None, le=None):
     """A settings field: its default, a help text, and the values that make sense."""
     return field(default=default, metadata=dict(help=help, choices=choices, ge=ge, gt=gt, le=le))
-
 
 @dataclass
 class Settings:
@@ -89,10 +79,9 @@ class Settings:
                                    "1 - grad f . n, the report's formula", choices=("cos", "dot"))
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, else 3]", gt=0)
-    # HotSpot's schedules (its configs/hotspot_nie.toml): a value is held for the first
-    # `hold` of training, then moves linearly to `ramp` times itself. A small lambda makes
-    # the heat long-ranged, to clear false surfaces far from the data; the growing lambda
-    # then sharpens it towards the distance (14)-(15).
+    # HotSpot's schedules (configs/hotspot_nie.toml): held for the first `hold` of training, then
+    # linear to `ramp` times the start. A small lambda makes the heat long-ranged, to clear false
+    # surfaces far from the data; the growing lambda then sharpens it towards the distance (14)-(15).
     eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [hotspot 10, else 1]", gt=0)
     eikonal_hold: float | None = knob(None, "... held for this share [hotspot 0.2, else 1]", ge=0, le=1)
     heat_ramp: float | None = knob(None, "heat weight at the end / at first [siren 1, else 0.1]", gt=0)
@@ -139,8 +128,7 @@ class Settings:
     # the solid are no surface an SDF can have: fitted, they leave hollow specks inside
     drop_inner: bool = knob(True, "drop the points of a mesh that have its solid on both sides")
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
-    lipschitz: float = knob(2.0, "meshing computes f only where the surface can be if |grad f| <= this "
-                                 "(0: everywhere)", ge=0)
+    lipschitz: float = knob(2.0, "mesh: f only where the surface can be if |grad f| <= this (0: all)", ge=0)
     up: str = knob("auto", "the previews' up axis; auto: y for an .obj (the OBJ convention), else z",
                    choices=("auto", "x", "y", "z"))
     samples: int = knob(100_000, "points sampled for each metric", ge=1, le=10_000_000)
@@ -154,23 +142,18 @@ class Settings:
         for f in dataclasses.fields(self):
             check_knob(f, getattr(self, f.name))
         if self.skip == 1 or self.skip > self.layers:
-            raise ValueError(f"--skip must be 0 or between 2 and --layers ({self.layers}), "
-                             f"got {self.skip}")
+            raise ValueError(f"--skip must be 0 or between 2 and --layers ({self.layers}), got {self.skip}")
         if not any(getattr(self, "w_" + name) > 0 for name in LOSS_TERMS):
             raise ValueError("at least one loss weight (--w-surface ... --w-heat) must be > 0")
         if self.finest_res < self.base_res:
             raise ValueError(f"--finest-res must be >= --base-res ({self.base_res}), got {self.finest_res}")
 
-
-# The report's weights for (6); for (10) the official HotSpot code's (configs/hotspot_nie.toml)
-# but heat 40 (it sums two estimates of (9), so its 20 is our 40) and eikonal 3 (with 1 the
-# inside, which spreads from the data, misses the bracket's far corners in 500 steps), and no
-# SP, with which the cage's hollow fills (tutorial, section 8.5).
-# siren-heat, the default, is (6) with the heat term (9) for (5): (5) pushes f away from 0 on
-# both sides of a false surface, so it cannot move one; (9) can (tutorial, section 6).
-# The table learns at 1e-3 under (6), as the MLP: at 3e-3 it leaves specks of false surface
-# where a mesh's parts overlap (the cow's head); (10), without the normal term, needs 3e-3 to
-# empty the cage's hollow in 500 steps.
+# The report's weights for (6); for (10) the official HotSpot code's, but heat 40 (its 20 weighs a sum
+# of two estimates of (9)) and eikonal 3 (with 1 the inside misses the bracket's far corners in 500
+# steps), and no SP, with which the cage's hollow fills (tutorial, 8.5). The default is (6)
+# with (9) for (5): (5) pushes f from 0 on both sides of a false surface, so it cannot move one;
+# (9) can (tutorial, 6). The table learns at 1e-3 under (6): at 3e-3 it leaves specks where a
+# mesh's parts overlap (the cow's head); (10), without the normal term, needs 3e-3 (tutorial, 6).
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
                   noise="exp", lr_table=1e-3)
 HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
@@ -182,20 +165,15 @@ LOSS_PRESETS = {
     "hotspot": dict(**HEAT_PART, w_surface=350.0, w_normal=0.0, w_eikonal=3.0, eikonal_ramp=10.0,
                     eikonal_hold=0.2, w_offsurface=0.0, noise="none", lr_table=3e-3),
 }
-# SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a
-# third: at 2 % and this budget the grid fits the data locally at once and false insides
-# form in holes; at 20 % the MLP fits the coarse shape first (tutorial, section 6).
-SCHEDULE_PRESETS = {
-    "none": dict(alpha=0.0, sp_frac=0.0),
-    "exp": dict(alpha=0.2, sp_frac=0.5),
-    "constant": dict(alpha=0.02, sp_frac=1 / 3),
-    "sine": dict(alpha=0.4, sp_frac=0.5),
-}
+# SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a third:
+# at 2 % and this budget the grid fits the data at once and false insides form in holes; at 20 %
+# the MLP fits the coarse shape first (tutorial, section 6).
+SCHEDULE_PRESETS = {"none": dict(alpha=0.0, sp_frac=0.0), "exp": dict(alpha=0.2, sp_frac=0.5),
+                    "constant": dict(alpha=0.02, sp_frac=1 / 3), "sine": dict(alpha=0.4, sp_frac=0.5)}
 # The official code's GPU setup: its sizes, weight normalisation, and SP at alpha 0.02 of the
 # [0, 1] cube (2.1 % of the shape's diagonal) held for the first quarter of training.
 PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
                     log2_table=19, weight_norm=True, noise="constant", alpha=0.021, sp_frac=0.25)
-
 
 def check_knob(f, value):
     """Raise ValueError naming the option if `value` is not one the knob allows."""
@@ -211,14 +189,11 @@ def check_knob(f, value):
     if m["le"] is not None and not value <= m["le"]:
         raise ValueError(f"{opt} must be <= {m['le']:g}, got {value:g}")
 
-
 # ----------------------------------------------------------------------------
 # Data: an oriented point cloud, normalised to the box of diagonal 1.9 at the origin.
 
-
 class UserError(Exception):
     """A mistake in the user's input: reported as one 'error:' line, exit status 2."""
-
 
 @dataclass
 class PointCloud:
@@ -228,9 +203,7 @@ class PointCloud:
     scale: float
     gt_mesh: object = None      # a trimesh.Trimesh in original coordinates, when known
 
-
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
-
 
 def load_input(path, s: Settings) -> PointCloud:
     """Read an .xyz point cloud or sample a mesh; check it; normalise it."""
@@ -261,7 +234,6 @@ def load_input(path, s: Settings) -> PointCloud:
         points = points + np.random.default_rng(s.seed).normal(0.0, s.input_noise * DIAGONAL, points.shape)
     return PointCloud(points.astype(np.float32), normals, center, float(scale), gt)
 
-
 def read_xyz(path):
     """Parse 'x y z [nx ny nz]' lines; return points (N, 3) and unit normals or None."""
     try:
@@ -281,29 +253,26 @@ def read_xyz(path):
         raise UserError(first_bad_line(path))  # which names the line
     return data[:, :3], (data[:, 3:] / length).astype(np.float32) if width == 6 else None  # re-normalised
 
-
 def first_bad_line(path):
-    """An error message naming the first line that is not 3 or 6 finite numbers, or whose
-    normal has length zero. Blank lines and # comments are skipped, as np.loadtxt does."""
+    """The error naming the first line that is not 3 or 6 finite numbers or has a zero normal
+    (blank lines and # comments skipped, as np.loadtxt does)."""
     width = None
     with open(path, errors="replace") as lines:
         for number, line in enumerate(lines, 1):
             if not (fields := line.split("#")[0].split()):
                 continue
-            width, text = width or len(fields), " ".join(fields)[:60]
+            width, where, text = width or len(fields), f"{path}: line {number}:", " ".join(fields)[:60]
             if len(fields) != width or width not in (3, 6):
-                expected = width if width in (3, 6) else "3 or 6"
-                return f"{path}: line {number}: expected {expected} numbers, got {len(fields)}"
+                return f"{where} expected {width if width in (3, 6) else '3 or 6'} numbers, got {len(fields)}"
             try:
                 values = [float(v) for v in fields]
             except ValueError:
-                return f"{path}: line {number}: not a number: {text!r}"
+                return f"{where} not a number: {text!r}"
             if not all(math.isfinite(v) for v in values):
-                return f"{path}: line {number}: NaN or infinite value: {text!r}"
+                return f"{where} NaN or infinite value: {text!r}"
             if width == 6 and math.hypot(*values[3:]) < 1e-12:
-                return f"{path}: line {number}: zero-length normal"
+                return f"{where} zero-length normal"
     return f"{path}: cannot be read as 'x y z [nx ny nz]' lines"
-
 
 def read_mesh(path):
     import trimesh
@@ -317,11 +286,9 @@ def read_mesh(path):
         raise UserError(f"{path}: the mesh has NaN or infinite vertices")
     return mesh
 
-
 def sample_mesh(mesh, n, seed, drop_inner=True):
-    """n points uniformly on the surface, each with its face's outward normal; with
-    drop_inner, less those with the solid on both sides, where the mesh's winding number [5]
-    a hair (1e-5 diagonals) along the normal is above 0.5: an SDF is negative there."""
+    """n points uniformly on the surface with their faces' outward normals; with drop_inner, less
+    those with the solid on both sides (winding number [5] > 0.5 a hair along the normal)."""
     import trimesh
     points, face = trimesh.sample.sample_surface(mesh, n, seed=seed)
     normals = mesh.face_normals[face]
@@ -330,19 +297,17 @@ def sample_mesh(mesh, n, seed, drop_inner=True):
         points, normals = points[keep], normals[keep]
     return np.asarray(points), normals.astype(np.float32)
 
-
 # ----------------------------------------------------------------------------
 # Hash encoding [2]: features of x, interpolated from grids of 16 resolutions.
-
 
 class HashEncoding(nn.Module):
     """Multiresolution hash encoding of points in [-1, 1]^dim (dim = 1, 2 or 3), the plain way.
 
-    Level l is a grid of resolution floor(base * b^l), b such that the last is the finest.
-    Each grid vertex owns F features, a column of the table (F, rows). A coarse level whose
-    (res+1)^dim vertices fit in T rows stores one row per vertex; a finer one shares T rows
-    through [2]'s spatial hash xor_k(i_k * prime_k) mod T, whose collisions the MLP sorts
-    out. x's features at a level interpolate those of its cell's 2^dim corners."""
+    Level l is a grid of resolution floor(base * b^l), b such that the last is the finest. Each grid
+    vertex owns F features, a column of the table (F, rows). A coarse level whose (res+1)^dim vertices
+    fit in T rows stores one row per vertex; a finer one shares T rows through [2]'s spatial hash
+    xor_k(i_k * prime_k) mod T, whose collisions the MLP sorts out. x's features at a level
+    interpolate those of its cell's 2^dim corners."""
     PRIMES = (1, 2654435761, 805459861)
 
     def __init__(self, dim=3, levels=16, features=2, log2_table=16, base_res=16,
@@ -364,8 +329,8 @@ class HashEncoding(nn.Module):
         return self.levels * self.features
 
     def forward(self, x):
-        """x (N, dim), clamped to the box -> features (N, F * levels); feature f of
-        level l is column f * levels + l."""
+        """x (N, dim), clamped to the box -> features (N, F * levels); feature f of level l is column
+        f * levels + l."""
         x = x.clamp(-1, 1)
         per_level = []
         for level, res in enumerate(self.resolutions):
@@ -384,9 +349,8 @@ class HashEncoding(nn.Module):
         return torch.stack(per_level, 2).flatten(1)
 
     def vertex_row(self, i, res):
-        """The row, within its level, of the vertices i = [i_0, ...] (a tensor per axis):
-        sum_k i_k (res+1)^k on a dense level, else the hash (in int64, whose low 32 bits
-        are tiny-cuda-nn's uint32 products; mod T keeps the low bits)."""
+        """The row, within its level, of the vertices i = [i_0, ...] (a tensor per axis): sum_k i_k
+        (res+1)^k on a dense level, else the hash (in int64, whose low 32 bits are tiny-cuda-nn's)."""
         if (res + 1) ** self.dim <= self.table_size:
             return sum(i_k * (res + 1) ** k for k, i_k in enumerate(i))
         h = i[0] * self.PRIMES[0]
@@ -394,22 +358,20 @@ class HashEncoding(nn.Module):
             h = h ^ (i[k] * self.PRIMES[k])
         return h & (self.table_size - 1)
 
-
 # ----------------------------------------------------------------------------
 # Field: f(x) = MLP(concat(x, encoding(x))), initialised as a sphere's SDF.
 
-
 class SDFField(nn.Module):
-    """The field, the plain way: nn.Linear layers, and grad f by autograd. With SP the grid
-    is queried at q = x + noise (reflected into the box), the MLP sees the clean x, as in
-    the official code. To try another encoding: a module with HashEncoding's arguments, an
-    `out_dim`, mapping (N, dim) points to (N, out_dim); set `Encoding` to it, use --no-fast."""
+    """The field, the plain way: nn.Linear layers, and grad f by autograd. With SP the grid is queried
+    at q = x + noise (reflected into the box), the MLP sees the clean x, as in the official code. To
+    try another encoding: a module with HashEncoding's arguments and an `out_dim`, mapping (N, dim)
+    points to (N, out_dim); set `Encoding` to it, use --no-fast."""
     Encoding = HashEncoding
 
     def __init__(self, s: Settings, dim=3):
         super().__init__()
-        self.encoding = self.Encoding(dim, s.levels, s.features, s.log2_table, s.base_res,
-                                      s.finest_res, s.smoothstep)
+        self.encoding = self.Encoding(dim, s.levels, s.features, s.log2_table, s.base_res, s.finest_res,
+                                      s.smoothstep)
         self.dim, self.skip = dim, s.skip
         in_dim = dim + self.encoding.out_dim
         widths = [in_dim] + [s.hidden] * s.layers
@@ -426,10 +388,9 @@ class SDFField(nn.Module):
 
     @torch.no_grad()
     def geometric_init(self, radius):
-        """SAL/IDR initialisation: hidden weights N(0, 2/width) and a last layer of mean
-        sqrt(pi/width) make a ReLU-like MLP compute |x| in expectation, the bias -radius
-        a sphere's SDF; Softplus(beta=100) rounds the tip, so at width 64 f(0) is about
-        0.11 - radius. The encoding's inputs start at weight 0: the grid adds detail later."""
+        """SAL/IDR initialisation: hidden weights N(0, 2/width) and a last layer of mean sqrt(pi/width)
+        make a ReLU-like MLP compute |x| in expectation, the bias -radius a sphere's SDF (Softplus
+        rounds the tip: at width 64 f(0) is about 0.11 - radius). The encoding's inputs start at 0."""
         for layer in self.hidden:
             nn.init.normal_(layer.weight, 0.0, math.sqrt(2 / layer.out_features))
             nn.init.zeros_(layer.bias)
@@ -450,45 +411,39 @@ class SDFField(nn.Module):
         return self.out(h)[:, 0]
 
     def sdf_and_grad(self, x, noise=None):
-        """f (N,) and grad_x f (N, dim). create_graph=True keeps the graph of grad f, so
-        that the losses of grad f, (3) and (4), can be differentiated in turn."""
+        """f (N,) and grad_x f (N, dim). create_graph=True keeps the graph of grad f, so that the losses
+        of grad f, (3) and (4), can be differentiated in turn."""
         with torch.enable_grad():
             x = x if x.requires_grad else x.detach().requires_grad_()
             f = self(x, noise)
             (grad,) = torch.autograd.grad(f.sum(), x, create_graph=True)
         return f, grad
 
-
 # ----------------------------------------------------------------------------
-# The same computation, faster: all levels in one gather, the points along the last
-# axis of every array (long rows for each operation), the table's gradient and grad f
-# written out by hand. Settings.fast chooses; tests/test_encoding.py checks that the
-# two agree, tests/bench.py times them.
-
+# The same computation, faster: all levels in one gather, the points along the last axis of every
+# array (long rows for each operation), the table's gradient and grad f written out by hand.
+# Settings.fast chooses; tests/test_encoding.py checks that the two agree, tests/bench.py times them.
 
 class FastHashEncoding(HashEncoding):
-    """HashEncoding for all levels at once, and on request the features' derivatives
-    d features / dx. Arrays are laid out (..., level, ..., point), and a cell's 2^dim
-    corners c are numbered with c_0 varying slowest."""
+    """HashEncoding for all levels at once, and on request the features' derivatives d features / dx.
+    Arrays are laid out (..., level, ..., point); a cell's 2^dim corners c are numbered c_0 slowest."""
 
     def __init__(self, *args, **kw):
         super().__init__(*args, **kw)
-        buffer = lambda name, value: self.register_buffer(name, torch.tensor(value), persistent=False)
-        res, dim = self.resolutions, self.dim
-        buffer("res", res)
+        buffer = lambda name, value: self.register_buffer(name, torch.as_tensor(value), persistent=False)
+        buffer("res", self.resolutions)
         buffer("offset", self.offsets)
-        buffer("primes", self.PRIMES[:dim])
-        buffer("stride", [[(r + 1) ** k for k in range(dim)] for r in res])  # dense rows
-        corners = torch.tensor(list(itertools.product((0, 1), repeat=dim)))
-        # the step from a cell's lower corner to its corner c, on the dense levels
-        self.register_buffer("corner_step", self.stride[:self.n_dense] @ corners.T, persistent=False)
+        buffer("primes", self.PRIMES[:self.dim])
+        buffer("stride", [[(r + 1) ** k for k in range(self.dim)] for r in self.resolutions])  # dense rows
+        corners = torch.tensor(list(itertools.product((0, 1), repeat=self.dim)))
+        buffer("corner_step", self.stride[:self.n_dense] @ corners.T)  # dense: lower corner to corner c
 
     def forward(self, x):
         return self.columns(x).T
 
     def columns(self, x, jacobian=False):
-        """x: (N, dim) -> features (F * levels, N), a column per point, and with
-        jacobian=True also their derivatives (dim, F * levels, N)."""
+        """x: (N, dim) -> features (F * levels, N), a column per point, and with jacobian=True also
+        their derivatives (dim, F * levels, N)."""
         x = x.T.contiguous()  # (dim, N)
         p = (x.clamp(-1, 1) + 1) / 2 * self.res[:, None, None]                 # (L, dim, N)
         lower = torch.minimum(p.detach().floor(), self.res[:, None, None] - 1.0)
@@ -499,13 +454,12 @@ class FastHashEncoding(HashEncoding):
         index = self.corner_index(lower.long())                                # (L, 2^dim, N)
         if jacobian and not t.requires_grad:  # training: only the table needs gradients
             return Interpolate.apply(self.table, index, t, dt)
-        return interpolate(corner_values(self.table, index), t, dt, jacobian)
+        return interpolate(self.table, index, t, dt, jacobian)
 
     def corner_index(self, lower):
-        """Table row of every corner of the cells with lower corners `lower` (L, dim, N), as
-        (L, 2^dim, N): on dense levels a fixed step from the lower corner; on hashed levels
-        the xor of per-axis parts i_k prime_k or (i_k + 1) prime_k, each taken mod T first
-        (xor and mod T act bit by bit)."""
+        """Table row of every corner of the cells with lower corners `lower` (L, dim, N), as (L, 2^dim, N):
+        on dense levels a fixed step from the lower corner; on hashed levels the xor of per-axis parts
+        i_k prime_k or (i_k + 1) prime_k, each taken mod T first (xor and mod T act bit by bit)."""
         d = self.n_dense
         index = lower.new_empty(self.levels, 2 ** self.dim, lower.shape[-1])
         base = (lower[:d] * self.stride[:d, :, None]).sum(1) + self.offset[:d, None]  # (d, N)
@@ -519,17 +473,12 @@ class FastHashEncoding(HashEncoding):
         index[d:] += self.offset[d:, None, None]
         return index
 
-
-def corner_values(table, index):
-    """The table's columns at the corners' rows (L, 2^dim, N) in one gather, (F, L, 2^dim, N)."""
-    return table.gather(1, index.flatten().expand(len(table), -1)).view(-1, *index.shape)
-
-
-def interpolate(values, t, dt, jacobian):
-    """The features from the corner values (F, L, 2^dim, N), as (F * L, N), and with
-    jacobian=True their derivatives (dim, F * L, N). The lerp along axis k pairs the corners
-    that differ in c_k only; the derivative along k is its difference b - a, carried through
-    the later (linear) lerps, times dt_k/dx_k."""
+def interpolate(table, index, t, dt, jacobian):
+    """The features from the table's rows `index` (L, 2^dim, N) of the cells' corners, as (F * L, N), and
+    with jacobian=True their derivatives (dim, F * L, N). The lerp along axis k pairs the corners that
+    differ in c_k; the derivative along k is their difference b - a, lerped on, times dt_k/dx_k."""
+    values = table.gather(1, index.flatten().expand(len(table), -1)).view(-1, *index.shape)  # one gather
+    halves = lambda v: v.unflatten(2, (2, -1)).unbind(2)  # the corners with c_k = 0, c_k = 1 (c_k slowest)
     diffs = []
     for k in range(t.shape[1]):
         tk = t[:, k, None]                                           # (L, 1, N)
@@ -544,23 +493,17 @@ def interpolate(values, t, dt, jacobian):
     slopes = torch.stack(diffs)[:, :, :, 0] * dt.transpose(0, 1)[:, None]    # (dim, F, L, N)
     return features, slopes.flatten(1, 2)
 
-
-def halves(values):
-    """The corners with c_k = 0 and with c_k = 1, c_k the slowest of the corner axis."""
-    return values.unflatten(2, (2, -1)).unbind(2)
-
-
 class Interpolate(torch.autograd.Function):
-    """interpolate() at the table's rows `index`, with the table's gradient written out: a
-    lerp v = (1 - t) a + t b hands v's gradient g to its ends as (1 - t) g and t g, a
-    difference b - a as -g and +g. Undoing one axis at a time doubles the corners until
-    all 2^dim have theirs, which scatter_add (the gather's mirror image) adds into rows."""
+    """interpolate() at the table's rows `index`, with the table's gradient written out: a lerp
+    v = (1 - t) a + t b hands v's gradient g to its ends as (1 - t) g and t g, a difference b - a as
+    -g and +g. Undoing one axis at a time doubles the corners until all 2^dim have theirs, which
+    scatter_add (the gather's mirror image) adds into rows."""
 
     @staticmethod
     def forward(ctx, table, index, t, dt):
         ctx.save_for_backward(index, t, dt)
         ctx.table_shape = table.shape
-        return interpolate(corner_values(table, index), t, dt, jacobian=True)
+        return interpolate(table, index, t, dt, jacobian=True)
 
     @staticmethod
     def backward(ctx, g_features, g_slopes):
@@ -577,11 +520,9 @@ class Interpolate(torch.autograd.Function):
         g_table.scatter_add_(1, index.flatten().expand(len(g_table), -1), g_values.flatten(1))
         return g_table, None, None, None
 
-
 def undo_lerp(g, t, g_diff=None):
-    """The gradients of a lerp's ends from the gradient g (..., C, N) of its result
-    v = a + t (b - a) and, if given, g_diff of its difference b - a: b gets t g + g_diff,
-    a the rest. Returned as (..., 2C, N), a and b of each pair side by side."""
+    """The gradients of a lerp's ends from the gradient g (..., C, N) of its result v = a + t (b - a)
+    and, if given, g_diff of b - a: b gets t g + g_diff, a the rest; as (..., 2C, N), pairs side by side."""
     out = g.new_empty(*g.shape[:-1], 2, g.shape[-1])
     b = out.select(-2, 1)
     if g_diff is None:
@@ -591,12 +532,10 @@ def undo_lerp(g, t, g_diff=None):
     torch.sub(g, b, out=out.select(-2, 0))
     return out.flatten(-3, -2)
 
-
 class FastSDFField(SDFField):
-    """SDFField with FastHashEncoding, the points as columns, and grad f by the chain rule
-    written out: grad f = df/dx + (d enc/dq)^T df/d enc (times dq/dx = -1 where q was
-    mirrored). The losses of grad f then need first derivatives only, where autograd's
-    create_graph would differentiate its own backward pass."""
+    """SDFField with FastHashEncoding, the points as columns, and grad f by the chain rule written out:
+    grad f = df/dx + (d enc/dq)^T df/d enc (times dq/dx = -1 where q was mirrored). The losses of
+    grad f then need first derivatives only, not autograd differentiating its own backward pass."""
     Encoding = FastHashEncoding
 
     def forward(self, x, noise=None):
@@ -614,8 +553,8 @@ class FastSDFField(SDFField):
         return f, torch.stack(tuple(df_x + grad_q), 1)               # (N, dim), a copy
 
     def mlp(self, inp, backward=False):
-        """The MLP on its input (width, N): h <- act(W h + b); with backward=True also
-        df/d input, by backpropagation: delta <- W^T (delta * act'(W h + b))."""
+        """The MLP on its input (width, N): h <- act(W h + b); with backward=True also df/d input, by
+        backpropagation: delta <- W^T (delta * act'(W h + b))."""
         weights = [layer.weight for layer in self.hidden]  # read once: weight norm computes them
         out_weight = self.out.weight
         h, pre = inp, []
@@ -636,84 +575,68 @@ class FastSDFField(SDFField):
         return f, delta + d_skip
 
     def act_slope(self, z):
-        """act'(z): a step for ReLU, the logistic function for Softplus(beta) (whose
-        PyTorch version turns linear past beta z = 20, where the two agree to 2e-9)."""
+        """act'(z): a step for ReLU, the logistic function for Softplus(beta) (whose PyTorch version
+        turns linear past beta z = 20, where the two agree to 2e-9)."""
         if isinstance(self.act, nn.ReLU):
             return (z > 0).to(z.dtype)
         return torch.sigmoid(self.act.beta * z)
-
 
 def make_field(s: Settings, dim=3):
     """The field that Settings.fast chooses, untrained."""
     return (FastSDFField if s.fast else SDFField)(s, dim)
 
-
 # ----------------------------------------------------------------------------
 # Losses: each term is a Monte-Carlo estimate of the report's integral.
-
 
 def surface_loss(f_surface):
     """(2): the field vanishes on the surface samples."""
     return f_surface.abs().mean()
 
-
 def normal_loss(grad_surface, normals, form="cos"):
-    """(3): the gradient points along the normal. By default the cosine, as SIREN does,
-    so that this term constrains the direction and leaves the length to (4); "dot" is
-    (3) as written, which also rewards |grad f| > 1 along n."""
+    """(3): the gradient points along the normal. By default the cosine, as SIREN does, so that this
+    term sets the direction and leaves the length to (4); "dot" is (3) as written."""
     if form == "dot":
         return (1 - (grad_surface * normals).sum(-1)).mean()
     return (1 - F.cosine_similarity(grad_surface, normals, dim=-1)).mean()
 
-
 def eikonal_loss(grad):
-    """(4): |grad f| = 1 everywhere (absolute value as in the report; the official
-    SP code squares it)."""
+    """(4): |grad f| = 1 everywhere (absolute value as in the report; the official SP code squares it)."""
     return (grad.norm(dim=-1) - 1).abs().mean()
-
 
 def offsurface_loss(f_off, gamma):
     """(5): penalise small |f| away from the surface: no spurious zero level sets."""
     return torch.exp(-gamma * f_off.abs()).mean()
 
-
 def heat_loss(f_off, grad_off, lam, weight=None):
-    """(9): HotSpot's heat energy, an integral over the box [-1, 1]^dim: the mean over
-    the samples (weighted by their importance weights, offsurface_points) times the
-    box's volume. Its minimiser h = exp(-lambda |f|) solves the screened Poisson
-    equation (11), which tends to the eikonal equation (15) as lambda grows; unlike (4)
-    alone it rules out fields that fold back to zero."""
+    """(9): HotSpot's heat energy, an integral over the box [-1, 1]^dim: the mean over the samples
+    (weighted by their importance weights, offsurface_points) times the box's volume. Its minimiser
+    h = exp(-lambda |f|) solves the screened Poisson equation (11), which tends to the eikonal
+    equation (15) as lambda grows; unlike (4) alone it rules out fields that fold back to zero."""
     heat = 0.5 * torch.exp(-2 * lam * f_off.abs()) * (grad_off.pow(2).sum(-1) + 1)
     return (heat if weight is None else heat * weight).mean() * 2 ** grad_off.shape[-1]
 
-
 LOSS_TERMS = ("surface", "normal", "eikonal", "offsurface", "heat")
 
-
 def ramp(t, start, factor, hold):
-    """HotSpot's schedule at the fraction t of training: `start` until t = hold, then
-    linearly to factor * start at t = 1."""
+    """HotSpot's schedule at the fraction t of training: `start` until t = hold, then linear to
+    factor * start at t = 1."""
     if t <= hold:
         return start
     return start * (1 + (factor - 1) * (t - hold) / (1 - hold))
 
-
 def loss_weights(t, s: Settings):
-    """Each term's weight, and the heat loss's lambda, at the fraction t of training:
-    the eikonal and heat weights and lambda follow their ramps; the others are fixed."""
+    """Each term's weight, and the heat loss's lambda, at the fraction t of training (ramp)."""
     weights = {name: getattr(s, "w_" + name) for name in LOSS_TERMS}
     weights["eikonal"] = ramp(t, s.w_eikonal, s.eikonal_ramp, s.eikonal_hold)
     weights["heat"] = ramp(t, s.w_heat, s.heat_ramp, s.heat_hold)
     weights["lambda"] = ramp(t, s.heat_lambda, s.lambda_ramp, s.lambda_hold)
     return weights
 
-
 def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=None, importance=None):
-    """The weighted terms of (6) or (10) with a non-zero weight (`weights`: loss_weights at
-    this step, default the start). The first n_surface rows of f and grad are surface
-    samples, the rest off-surface ones with the heat term's `importance` weights. In a chunk
-    of a batch of `batch` + `batch` points each term's mean is weighted by the chunk's
-    share of its points, so that the chunks' terms add up to the batch's."""
+    """The weighted terms of (6) or (10) with a non-zero weight (`weights`: loss_weights at this step,
+    default the start). The first n_surface rows of f and grad are surface samples, the rest
+    off-surface ones with the heat term's `importance` weights. In a chunk of a batch of `batch` +
+    `batch` points each term is weighted by the chunk's share of its points: the chunks add up."""
     weights = weights or loss_weights(0.0, s)
     n_off = len(f) - n_surface
     share = dict.fromkeys(LOSS_TERMS, 1.0) if batch is None else dict(
@@ -728,12 +651,10 @@ def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=Non
     return {name: weights[name] * share[name] * compute[name]()
             for name in LOSS_TERMS if weights[name] > 0 and share[name] > 0}
 
-
 def offsurface_points(n, dim, s: Settings, device):
-    """n off-surface points in the box [-1, 1]^dim: a fraction s.off_gaussian from
-    N(0, off_sigma^2 I) cut to the box (drawn again where they fall out), the rest
-    uniform; and their importance weights, the uniform density over the mixture's
-    density, so that a weighted mean estimates the mean over the box."""
+    """n off-surface points in the box [-1, 1]^dim, a fraction s.off_gaussian from N(0, off_sigma^2 I)
+    cut to the box, the rest uniform; and their importance weights, the uniform density over the
+    mixture's, so that a weighted mean estimates the mean over the box."""
     n_gauss = round(n * s.off_gaussian)
     x = torch.cat([torch.rand(n - n_gauss, dim, device=device) * 2 - 1,
                    torch.randn(n_gauss, dim, device=device) * s.off_sigma])
@@ -747,16 +668,13 @@ def offsurface_points(n, dim, s: Settings, device):
         (2 * math.pi) ** (dim / 2) * s.off_sigma ** dim * inside)
     return x, uniform / ((1 - share) * uniform + share * gauss)
 
-
 # ----------------------------------------------------------------------------
 # Stochastic preconditioning [1]: query the hash grid at x + alpha * N(0, I).
 
-
 def sp_alpha(step, s: Settings):
-    """alpha at a training step, as a fraction of the bounding-box diagonal. Every
-    schedule stops at the end of the SP phase: alpha is exactly 0 afterwards, so the
-    rest of training fits the sharp field (in the report's Fig. 3 the SP run's losses
-    catch up with the baseline's there)."""
+    """alpha at a training step, as a fraction of the bounding-box diagonal. Every schedule stops at
+    the end of the SP phase: alpha is exactly 0 afterwards, so the rest of training fits the sharp
+    field (in the report's Fig. 3 the SP run's losses catch up with the baseline's there)."""
     end = s.sp_frac * s.iters
     if s.noise == "none" or step >= end:
         return 0.0
@@ -769,40 +687,30 @@ def sp_alpha(step, s: Settings):
     wave = (1 + math.cos(2 * math.pi * s.sine_cycles * t)) / 2
     return s.alpha_final + (s.alpha - s.alpha_final) * (1 - t) * wave
 
-
 def reflect_into_box(x):
-    """Fold coordinates back into [-1, 1] like a mirror at the walls (a triangle
-    wave of period 4), so noisy queries stay where the grid is defined. Returns the
-    folded coordinates and their slope, -1 where the mirror turned the direction."""
+    """Fold coordinates back into [-1, 1] like a mirror at the walls (a triangle wave of period 4), so
+    noisy queries stay on the grid; return them and their slope, -1 where the mirror turned them."""
     y = torch.remainder(x + 1, 4)
     mirrored = y > 2
     return torch.where(mirrored, 4 - y, y) - 1, 1 - 2 * mirrored.to(x.dtype)
 
-
 def sp_noise(x, alpha):
-    """SP's offsets of the grid's queries, alpha * diagonal * N(0, I), one per point of x;
-    the field queries the grid at x + noise, reflected into the box."""
+    """SP's offsets of the grid's queries, alpha * diagonal * N(0, I), one per point of x."""
     return alpha * DIAGONAL * torch.randn_like(x)
-
 
 # ----------------------------------------------------------------------------
 # Training loop.
 
-
 def pick_device(name):
+    available = dict(cuda=torch.cuda.is_available(), mps=torch.backends.mps.is_available(), cpu=True)
     if name == "auto":
-        if torch.cuda.is_available():
-            return torch.device("cuda")
-        return torch.device("mps" if torch.backends.mps.is_available() else "cpu")
-    available = dict(cpu=True, cuda=torch.cuda.is_available(), mps=torch.backends.mps.is_available())
+        return torch.device(next(kind for kind, ok in available.items() if ok))
     if not available[name]:
         raise UserError(f"--device {name}: not available on this machine (try --device cpu)")
     return torch.device(name)
 
-
 def train(cloud: PointCloud, s: Settings, progress=True, field=None):
-    """Fit a field (by default a new one, make_field) to the cloud; return it and the
-    per-step log rows."""
+    """Fit a field (by default a new one, make_field) to the cloud; return it and the per-step log."""
     from tqdm import tqdm
     device = pick_device(s.device)
     speed_up_cpu()
@@ -824,23 +732,19 @@ def train(cloud: PointCloud, s: Settings, progress=True, field=None):
             bar.set_postfix(loss=f"{log[-1]['total']:.3g}", alpha=f"{alpha:.3g}")
     return field, log
 
-
 def make_optimizer(field, s: Settings):
-    """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still
-    move; the table and the MLP have their own learning rates. fused: one pass over
-    the table's numbers instead of a dozen."""
+    """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still move; the table
+    and the MLP have their own learning rates. fused: one pass over the table instead of a dozen."""
     device = next(field.parameters()).device
     mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
     return torch.optim.Adam([dict(params=list(field.encoding.parameters()), lr=s.lr_table),
                              dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
                             fused=device.type in ("cpu", "cuda"))
 
-
 def training_step(field, opt, points, normals, s: Settings, alpha, weights=None):
-    """One Adam step on the loss (6) or (10) with the terms' `weights`, on a fresh batch of
-    s.batch surface points and as many off-surface ones. Each chunk of s.chunk points is
-    back-propagated at once, so memory is set by the chunk; the gradients add up to the
-    batch's. Returns the weighted loss terms as numbers."""
+    """One Adam step on the loss (6) or (10) with the terms' `weights`, on a fresh batch of s.batch
+    surface points and as many off-surface ones, back-propagated a chunk of s.chunk points at a time
+    (memory is set by the chunk; the gradients add up to the batch's). Returns the terms as numbers."""
     pick = torch.randint(len(points), (s.batch,), device=points.device)
     off, importance = offsurface_points(s.batch, points.shape[1], s, points.device)
     x = torch.cat([points[pick], off])
@@ -864,16 +768,14 @@ def training_step(field, opt, points, normals, s: Settings, alpha, weights=None)
     opt.step()
     return {name: total.item() for name, total in totals.items()}
 
-
 # ----------------------------------------------------------------------------
 # Speed and memory: the CPU's C runtime set up for fast steps; settings that would not
 # fit in memory refused before anything runs.
 
-
 def speed_up_cpu():
-    """Flush subnormal numbers to zero (far from the surface Softplus(beta=100) underflows
-    into them, which CPUs compute many times slower), and let glibc keep the memory a step
-    frees for the next, which allocates the same big arrays (fresh pages fault one by one)."""
+    """Flush subnormal numbers to zero (far from the surface Softplus(beta=100) underflows into them,
+    which CPUs compute many times slower), and let glibc keep the memory a step frees for the next,
+    which allocates the same big arrays (fresh pages fault one by one)."""
     torch.set_flush_denormal(True)
     try:
         mallopt = ctypes.CDLL("libc.so.6").mallopt
@@ -883,30 +785,24 @@ def speed_up_cpu():
     mallopt(M_MMAP_THRESHOLD, 2 ** 30)  # blocks up to 1 GB from the heap
     mallopt(M_TRIM_THRESHOLD, 2 ** 31 - 1)  # and freed memory kept for reuse
 
-
 def memory_needed(s: Settings, dim=3):
-    """Roughly the bytes a run needs beyond Python and PyTorch, by part: `chunk`, what a chunk
-    keeps for the backward pass (per point 16 F + 32 bytes for each corner of every level, 36
-    per hidden unit, 1.6x that for the plain field, as tests/bench.py measures); `batch`, its
-    points, normals and noise; `parameters`, five times over (values, gradient, Adam's two
-    averages, the summed table gradient); `meshing`, the grid three times."""
+    """Roughly the bytes a run needs beyond Python and PyTorch, by part: what a chunk keeps for
+    the backward pass (per point 16 F + 32 bytes per corner of every level, 36 per hidden unit,
+    1.6x for the plain field: tests/bench.py memory), the batch, the parameters five times
+    (values, gradient, Adam's two averages, the summed table gradient), the grid three times."""
     per_point = s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers
-    per_point *= 1 if s.fast else 1.6
     table = s.features * s.levels * min(2 ** s.log2_table, (s.finest_res + 1) ** dim)
     mlp = (dim + s.levels * s.features + s.hidden * (s.layers + 1)) * s.hidden
-    return dict(chunk=min(s.chunk, 2 * s.batch) * per_point, batch=200 * s.batch,
+    return dict(chunk=min(s.chunk, 2 * s.batch) * per_point * (1 if s.fast else 1.6), batch=200 * s.batch,
                 parameters=5 * 4 * (table + mlp), meshing=3 * 4 * s.resolution ** 3)
-
 
 MEMORY_PARTS = dict(  # what each part of memory_needed() is, and the options that shrink it
     chunk=("the chunks", "--chunk"), batch=("the batch", "--batch"),
     parameters=("the parameters and Adam's state", "--log2-table, --levels or --features"),
     meshing=("the grid", "--resolution"))
 
-
 def gigabytes(n):
     return f"{n / 2 ** 30:.1f} GB"
-
 
 def memory_available(device):
     """Free bytes: the GPU's own for CUDA, else Linux's MemAvailable (None if unknown)."""
@@ -918,7 +814,6 @@ def memory_available(device):
             return next(int(line.split()[1]) * 1024 for line in f if line.startswith("MemAvailable:"))
     except (OSError, StopIteration, ValueError):
         return None
-
 
 def check_memory(s: Settings, device, dim=3):
     """Refuse settings that would not fit: training on the device, meshing on the CPU."""
@@ -933,7 +828,6 @@ def check_memory(s: Settings, device, dim=3):
                             f"of it for {name}, but {where.type} has {gigabytes(available)} available: "
                             f"lower {options}")
 
-
 def out_of_memory(s: Settings, device, dim=3):
     """The error line for running out of memory all the same."""
     parts = ", ".join(f"{MEMORY_PARTS[p][0]} {gigabytes(v)}" for p, v in memory_needed(s, dim).items())
@@ -942,22 +836,19 @@ def out_of_memory(s: Settings, device, dim=3):
     return (f"out of memory on {device.type} (estimated: {parts}{have}): "
             f"lower --chunk, --resolution or --log2-table")
 
-
 # ----------------------------------------------------------------------------
 # Meshing: the field on a grid, in chunks, then marching cubes.
 
-
 @torch.no_grad()
 def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
-    """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z], for
-    marching cubes, which needs f itself only in the cubes where its sign changes.
+    """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z], for marching cubes,
+    which needs f itself only in the cubes where its sign changes.
 
-    f is first computed on a coarse grid, every `block` points, so each point is within
-    r = sqrt(3) block / 2 spacings of a coarse point c. If |grad f| <= L = lipschitz (the
-    eikonal loss (4) keeps it near 1) and |f(c)| > L (r + sqrt(3)) spacings, f has c's sign
-    there and in every cube around the point: it takes f(c). So do the points whose c has
-    only neighbours of its own sign on the coarse grid, however steep f is. The others are
-    computed exactly (all of them for lipschitz = 0)."""
+    f is first computed on a coarse grid, every `block` points: each point is within r = sqrt(3)
+    block / 2 spacings of a coarse point c. If |grad f| <= L = lipschitz (the eikonal loss (4) keeps
+    it near 1) and |f(c)| > L (r + sqrt(3)) spacings, f has c's sign there and in every cube around
+    the point: it takes f(c). So do the points whose c has only neighbours of its own sign, however
+    steep f is. The others are computed exactly (all of them for lipschitz = 0)."""
     device = next(field.parameters()).device
     res, spacing = resolution, 2 / (resolution - 1)
 
@@ -965,18 +856,14 @@ def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
         return torch.cat([field(index[i:i + chunk].float() * spacing - 1)
                           for i in range(0, len(index), chunk)])
 
-    if lipschitz > 0:
-        coarse_axis = (torch.arange(-(-(res - 1) // block) + 1, device=device) * block).clamp(max=res - 1)
-        coarse = f_at(torch.cartesian_prod(*[coarse_axis] * 3)).view((len(coarse_axis),) * 3)
-        positive = (coarse > 0).float()[None, None]
-        mixed = (F.max_pool3d(positive, 3, 1, 1) + F.max_pool3d(-positive, 3, 1, 1))[0, 0] > 0  # max > min
-        near = mixed | (coarse.abs() <= lipschitz * (block / 2 + 1) * math.sqrt(3) * spacing)
-        nearest = (torch.arange(res, device=device) + block // 2) // block  # per axis
-        at = nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]
-        values, exact = coarse[at], near[at]
-    else:
-        values = torch.empty(res, res, res, device=device)
-        exact = torch.ones(res, res, res, dtype=torch.bool, device=device)
+    coarse_axis = (torch.arange(-(-(res - 1) // block) + 1, device=device) * block).clamp(max=res - 1)
+    coarse = f_at(torch.cartesian_prod(*[coarse_axis] * 3)).view((len(coarse_axis),) * 3)
+    positive = (coarse > 0).float()[None, None]
+    mixed = (F.max_pool3d(positive, 3, 1, 1) + F.max_pool3d(-positive, 3, 1, 1))[0, 0] > 0  # max > min
+    near = mixed | (coarse.abs() <= lipschitz * (block / 2 + 1) * math.sqrt(3) * spacing) | (lipschitz == 0)
+    nearest = (torch.arange(res, device=device) + block // 2) // block  # per axis
+    at = nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]
+    values, exact = coarse[at], near[at]
     for start in range(0, res, 16):  # a slab of x at a time: the index list stays small
         index = exact[start:start + 16].nonzero()
         index[:, 0] += start
@@ -984,11 +871,10 @@ def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
             values[index.unbind(1)] = f_at(index)
     return values.cpu().numpy()
 
-
 @torch.no_grad()
 def sdf_slice(field, cloud: PointCloud, n=256):
-    """f on an n x n grid of the plane through the origin across the shape's thinnest extent
-    (an animal's side view, say), and the names of the two axes it spans and of its normal."""
+    """f on an n x n grid of the plane through the origin across the shape's thinnest extent (an
+    animal's side view), and the names of the two axes it spans and of its normal."""
     device = next(field.parameters()).device
     normal = int(np.argmin(np.ptp(cloud.points, axis=0)))
     u, v = [k for k in range(3) if k != normal]
@@ -996,7 +882,6 @@ def sdf_slice(field, cloud: PointCloud, n=256):
     x = torch.zeros(n, n, 3, device=device)
     x[..., u], x[..., v] = torch.meshgrid(axis, axis, indexing="ij")
     return field(x.view(-1, 3)).view(n, n).cpu().numpy(), ("xyz"[u], "xyz"[v], "xyz"[normal])
-
 
 def extract_mesh(values, cloud: PointCloud):
     """Marching cubes at f = 0, mapped back to the input's original coordinates."""
@@ -1013,18 +898,16 @@ def extract_mesh(values, cloud: PointCloud):
     verts = (verts - 1) / cloud.scale + cloud.center
     return trimesh.Trimesh(verts, faces, process=False)
 
-
 # ----------------------------------------------------------------------------
 # Metrics: the predicted mesh against the ground truth, both scaled so that the
 # ground truth's bounding-box diagonal is 1. The geometry is libigl's.
 
-
 def mesh_metrics(pred, gt, samples=100_000, seed=0):
-    """How close pred is to gt (meshes in the same coordinates), in gt's bounding-box
-    diagonals: `chamfer`, the mean of the two mean distances from samples of one surface to
-    the other, `hausdorff`, the largest, `iou`, the volume IoU of their insides, `components`,
-    pred's pieces. Distances are exact (to triangles, so a mesh against itself gives 0); [1]'s
-    eval.py measures to the nearest of 5M samples, which reads about 0.5 sqrt(area / 5M) higher."""
+    """How close pred is to gt (meshes in the same coordinates), in gt's bounding-box diagonals:
+    `chamfer`, the mean of the two mean distances from samples of one surface to the other,
+    `hausdorff`, the largest, `iou`, the volume IoU of their insides, `components`, pred's pieces.
+    Distances are exact (to triangles: a mesh against itself gives 0); [1]'s eval.py measures to
+    the nearest of 5M samples, which reads about 0.5 sqrt(area / 5M) higher."""
     import trimesh
     center, scale = gt.bounds.mean(0), 1 / np.linalg.norm(gt.extents)
     pred, gt = [trimesh.Trimesh((m.vertices - center) * scale, m.faces, process=False) for m in (pred, gt)]
@@ -1035,48 +918,38 @@ def mesh_metrics(pred, gt, samples=100_000, seed=0):
                 iou=volume_iou(pred, gt, samples, seed),
                 components=components(pred), samples=samples)
 
-
 def surface_distances(a, b, samples, seed):
-    """Distances from `samples` uniform random points on a's surface to b's surface (the
-    nearest point of any triangle of b, found with libigl's AABB tree)."""
+    """Distances from `samples` uniform random points on a's surface to b's nearest triangle (libigl)."""
     import igl
     import trimesh
     points, _ = trimesh.sample.sample_surface(a, samples, seed=seed)
     squared, _, _ = igl.point_mesh_squared_distance(points, b.vertices, b.faces.astype(np.int64))
     return np.sqrt(squared)
 
-
 def volume_iou(a, b, samples, seed):
-    """|inside a and b| / |inside a or b| on uniform random points of the union of the two
-    bounding boxes, so volume of a outside b's box counts too."""
-    lo = np.minimum(a.bounds[0], b.bounds[0])
-    hi = np.maximum(a.bounds[1], b.bounds[1])
+    """|inside a and b| / |inside a or b| on uniform random points of the union of the two bounding
+    boxes, so volume of a outside b's box counts too."""
+    lo, hi = np.minimum(a.bounds[0], b.bounds[0]), np.maximum(a.bounds[1], b.bounds[1])
     points = np.random.default_rng(seed).uniform(lo, hi, (samples, 3))
     in_a, in_b = inside(a, points), inside(b, points)
     return float((in_a & in_b).sum() / (in_a | in_b).sum())
 
-
 def inside(mesh, points):
-    """Where the mesh's generalised winding number [5] (its triangles' signed solid angles
-    seen from the point, over 4 pi) is above 0.5. Unlike ray casting it needs no watertight
-    mesh: near a hole (the scanned bunny's bottom) it goes smoothly from 1 to 0."""
+    """Where the mesh's generalised winding number [5] (its triangles' signed solid angles seen from the
+    point, over 4 pi; libigl's fast version) is above 0.5: unlike ray casting it needs no watertight mesh."""
     import igl
     center = mesh.bounds.mean(0)  # the fast winding number loses digits far from the origin
     faces = mesh.faces.astype(np.int64)
     return igl.fast_winding_number(mesh.vertices - center, faces, points - center) > 0.5
 
-
 def components(mesh):
-    """Number of connected pieces, where faces that share a vertex are connected (as
-    neighbours do in marching-cubes meshes and PLY files). Floating blobs show up here."""
+    """Connected pieces, where faces that share a vertex are connected: floating blobs show up here."""
     import trimesh
     return len(trimesh.graph.connected_components(mesh.edges, min_len=1))  # lone vertices: none
-
 
 # ----------------------------------------------------------------------------
 # Pictures: loss curves, slices of the field, shaded previews of meshes. Each
 # function saves one PNG to the path it is given.
-
 
 def pyplot():
     import matplotlib
@@ -1084,11 +957,9 @@ def pyplot():
     import matplotlib.pyplot as plt
     return plt
 
-
 def plot_losses(rows, path):
-    """Every weighted loss term and their total on a log axis against the step, and the SP
-    noise alpha on a second axis, like the report's Fig. 3. `rows` are the rows of
-    losses.csv, as dicts (numbers, or strings as csv reads them)."""
+    """Every weighted loss term and the total on a log axis, and SP's alpha on a second axis, like
+    the report's Fig. 3. `rows`: the rows of losses.csv, as dicts (of numbers or strings)."""
     plt = pyplot()
     column = lambda key: np.array([float(row[key]) for row in rows])
     step = column("step")
@@ -1106,15 +977,12 @@ def plot_losses(rows, path):
     fig.savefig(path)
     plt.close(fig)
 
-
 def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
-    """The field on a plane: values[i, j] is f at (u_i, v_j) of a square grid on [-1, 1]^2,
-    i to the right, j up (as a 2D slice of evaluate_grid's array). The zero set in black and
-    iso-lines every 0.05 in grey (dashed inside): for a true distance they are evenly spaced,
-    and a black line away from the surface is a spurious zero set."""
+    """The field on a plane, values[i, j] = f(u_i, v_j) on a square grid of [-1, 1]^2: the zero
+    set in black, iso-lines every 0.05 in grey (dashed inside). For a distance they are evenly
+    spaced; a black line away from the surface is a spurious zero set."""
     plt = pyplot()
-    u = np.linspace(-1, 1, values.shape[0])
-    v = np.linspace(-1, 1, values.shape[1])
+    u, v = np.linspace(-1, 1, values.shape[0]), np.linspace(-1, 1, values.shape[1])
     fig, ax = plt.subplots(figsize=(5.2, 4.4), dpi=100)
     image, ticks = sdf_image(ax, values)
     ax.contour(u, v, values.T, levels=iso_levels(values), colors="0.35", linewidths=0.4)
@@ -1126,40 +994,32 @@ def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
     fig.savefig(path)
     plt.close(fig)
 
-
 def iso_levels(values, step=0.05, reach=3.5):
-    """The non-zero multiples of `step` between the values' extremes, none beyond |f| = reach:
-    a distance in the box [-1, 1]^3 is at most its diagonal, 2 sqrt(3), and a diverged field
-    (values of 1e4) would otherwise get iso-lines by the hundred thousand."""
+    """The non-zero multiples of `step` between the values' extremes, none beyond |f| = reach (a
+    distance in the box is below 2 sqrt(3); a diverged field would get lines by the thousand)."""
     lo, hi = max(values.min(), -reach), min(values.max(), reach)
     steps = np.arange(np.ceil(lo / step), np.floor(hi / step) + 1)
     return step * steps[steps != 0]
 
-
 def sdf_image(ax, values):
-    """Draw values[i, j] = f(u_i, v_j) on [-1, 1]^2: white at 0, blue inside, red outside,
-    each sign with all of its half of the colour map (the inside is usually much thinner).
-    Returns the image and colour-bar ticks for both halves, whose scales differ."""
-    plt = pyplot()
+    """Draw values[i, j] = f(u_i, v_j) on [-1, 1]^2: white at 0, blue inside, red outside, each sign
+    with its own half of the colour map (the inside is usually much thinner); return the image
+    and colour-bar ticks for both halves."""
     from matplotlib.colors import TwoSlopeNorm
     from matplotlib.ticker import MaxNLocator
     norm = TwoSlopeNorm(0, min(values.min(), -1e-6), max(values.max(), 1e-6))
-    # 64 colours look smooth and keep the PNG small
     image = ax.imshow(values.T, origin="lower", extent=(-1, 1, -1, 1), norm=norm,
-                      cmap=plt.get_cmap("RdBu_r", 64))
+                      cmap=pyplot().get_cmap("RdBu_r", 64))  # 64 colours: smooth, and a small PNG
     ticks = np.union1d(MaxNLocator(3).tick_values(norm.vmin, 0), MaxNLocator(5).tick_values(0, norm.vmax))
     return image, ticks[(ticks >= norm.vmin) & (ticks <= norm.vmax)]
-
 
 PREVIEW_VIEWS = ((25, -60), (-15, 15), (-70, -100))  # (elevation, azimuth), as shapes/previews
 PREVIEW_LIGHT = np.array([-0.4, 0.5, 1.0]) / np.linalg.norm([-0.4, 0.5, 1.0])  # upper left
 PREVIEW_COLOR = np.array([0.85, 0.65, 0.45])
 
-
 def render_preview(mesh, path, title="", up="z"):
     """The mesh, shaded, from three viewpoints side by side, the axis `up` upwards."""
-    plt = pyplot()
-    images = render_views(mesh, PREVIEW_VIEWS, up=up)
+    plt, images = pyplot(), render_views(mesh, PREVIEW_VIEWS, up=up)
     fig, axes = plt.subplots(1, len(images), figsize=(3.2 * len(images), 3.5), dpi=100)
     for ax, image in zip(axes, images):
         ax.imshow(image)
@@ -1171,137 +1031,91 @@ def render_preview(mesh, path, title="", up="z"):
     plt.close(fig)
     save_with_palette(buffer, path)
 
-
 def save_with_palette(png, path):
-    """The PNG `png` (a file name or a file object) saved at `path` with a palette of 256
-    colours: to the eye the same picture, in under half the bytes."""
+    """The PNG `png` (a path or a file object) saved at `path` with 256 colours: to the eye the
+    same picture, in under half the bytes."""
     from PIL import Image  # matplotlib's own dependency
     image = Image.open(png).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
     image.save(path, "PNG", optimize=True)
-
 
 def preview_up(s: Settings, input_path):
     """s.up, or for auto y for an .obj (the OBJ convention of most scans), else z (as shapes/)."""
     return s.up if s.up != "auto" else "y" if Path(input_path).suffix.lower() == ".obj" else "z"
 
-
-def render_views(mesh, views, size=320, supersample=2, up="z", seed=0):
-    """RGB images (size, size, 3) of the mesh seen from each (elevation, azimuth), the axis
-    `up` upwards, orthographic, all at one scale that fits the shape to the image.
-
-    A point splatter in numpy: the surface is sampled at about one point per pixel's area,
-    each drawn as a square of 2 x 2 pixels, and each pixel shows its nearest sample (a
-    z-buffer), Lambert-shaded by its face's normal with one light, both sides lit so the
-    inside shows through holes. Rendering at `supersample` times the size and averaging
-    smooths outline and grain."""
+def render_views(mesh, views, size=320, supersample=2, up="z"):
+    """RGB images (size, size, 3) of the mesh seen from each (elevation, azimuth), the axis `up`
+    upwards, orthographic, at one scale that fits the shape. A ray per pixel (libigl's Embree)
+    finds the face in front, Lambert-shaded with one light, both sides lit so that the inside
+    shows through holes; rendering at `supersample` times the size and averaging smooths edges."""
+    import igl.embree
     side = size * supersample  # pixels per side while rendering
     turn = lambda x: np.roll(x, 2 - "xyz".index(up), axis=1)  # axis `up` to z: a rotation, no mirror
-    cameras = [camera(*view) for view in views]
     vertices = turn(mesh.vertices - mesh.bounds.mean(0))  # centred, for float32's digits
+    cameras = [camera(*view) for view in views]
     projected = [vertices @ rotation[:2].T for rotation in cameras]  # (right, up)
     pixel = max(np.ptp(p, axis=0).max() for p in projected) / (0.92 * side)
-    middles = [(p.min(0) + p.max(0)) / 2 for p in projected]  # of each picture
-    face_normals, shades = turn(mesh.face_normals), []  # shades: each face's brightness per view
-    for rotation in cameras:  # seen from the front or from behind
-        normal = face_normals @ rotation.T
-        normal *= np.where(normal[:, 2] < 0, -1, 1)[:, None]
-        shades.append(0.3 + 0.7 * np.clip(normal @ PREVIEW_LIGHT, 0, 1))
-    triangles = vertices[mesh.faces].astype(np.float32)
-    square = (0, 1, side, side + 1)  # a sample's 2 x 2 pixels, from its upper left one
-    # at most 2^23 samples: a surface of noise gets a sparser picture
-    n = min(int(mesh.area / pixel ** 2) + 1, 2 ** 23)
-    depth = np.full((len(views), side * side), -np.inf, dtype=np.float32)
-    value = np.full((len(views), side * side), np.nan, dtype=np.float32)
-    rng = np.random.default_rng(seed)
-    for start in range(0, n, 2 ** 20):  # a million samples at a time: memory stays small
-        points, face = stratified_samples(triangles, mesh.area_faces, min(2 ** 20, n - start), rng)
-        for v, (rotation, middle) in enumerate(zip(cameras, middles)):
-            screen = points @ rotation.T.astype(np.float32)  # right, up, towards the viewer
-            # the sample's upper left pixel, the picture centred; rows go down
-            column, row = ((screen[:, :2] - middle) / pixel * [1, -1] + (side - 1) / 2).T
-            corner = np.clip(row, 0, side - 2).astype(int) * side + np.clip(column, 0, side - 2).astype(int)
-            for offset in square:
-                np.maximum.at(depth[v], corner + offset, screen[:, 2])
-            for offset in square:
-                front = screen[:, 2] >= depth[v, corner + offset]
-                value[v, corner[front] + offset] = shades[v][face[front]]
-    rgb = np.where(np.isnan(value)[..., None], 1.0, np.nan_to_num(value)[..., None] * PREVIEW_COLOR)
+    offsets = (np.arange(side) - (side - 1) / 2) * pixel
+    screen = np.stack(np.meshgrid(offsets, -offsets), -1).reshape(-1, 2)  # pixel centres; rows go down
+    reach = 2 * np.abs(vertices).max()  # the rays start in front of the whole shape
+    sources = np.concatenate([((p.min(0) + p.max(0)) / 2 + screen) @ rotation[:2] + reach * rotation[2]
+                              for p, rotation in zip(projected, cameras)])  # each picture centred
+    directions = np.repeat([-rotation[2] for rotation in cameras], len(screen), axis=0)
+    hits = igl.embree.line_mesh_intersection(sources, directions, vertices, mesh.faces.astype(np.int64))
+    face = hits[:, 0].astype(np.int64).reshape(len(views), -1)  # -1: no face, the background
+    rgb = np.ones((*face.shape, 3))
+    for v, rotation in enumerate(cameras):
+        seen = face[v] >= 0
+        normal = turn(mesh.face_normals[face[v, seen]]) @ rotation.T
+        facing = normal * np.where(normal[:, 2:] < 0, -1, 1)  # seen from the front or from behind
+        rgb[v, seen] = (0.3 + 0.7 * np.clip(facing @ PREVIEW_LIGHT, 0, 1))[:, None] * PREVIEW_COLOR
     return list(rgb.reshape(len(views), size, supersample, size, supersample, 3).mean((2, 4)))
 
-
-def stratified_samples(triangles, areas, n, rng):
-    """About n points uniformly on the triangles (F, 3, 3), and the triangle of each, for
-    pictures: triangle i gets floor(n areas_i / sum(areas) + u) of them (u uniform in [0, 1),
-    so as many as its area on average), at uniform places in it. A count per triangle, where
-    trimesh.sample.sample_surface searches the areas' running sum for every point."""
-    counts = np.floor(areas * (n / areas.sum()) + rng.random(len(areas))).astype(np.int64)
-    face = np.repeat(np.arange(len(areas)), counts)
-    a, b = rng.random((2, len(face), 1), dtype=np.float32)
-    outside = a + b > 1  # (a, b) uniform in the unit square; folded into its lower triangle
-    a, b = np.where(outside, 1 - a, a), np.where(outside, 1 - b, b)
-    p0, p1, p2 = triangles[face].transpose(1, 0, 2)
-    return p0 + a * (p1 - p0) + b * (p2 - p0), face
-
-
 def camera(elevation, azimuth):
-    """Rows: the screen's right and up directions and the direction to the viewer, for a
-    camera placed like matplotlib's view_init (degrees, z up)."""
+    """Rows: the screen's right and up directions and the direction to the viewer, for a camera
+    placed like matplotlib's view_init (degrees, z up)."""
     el, az = np.radians(elevation), np.radians(azimuth)
     to_viewer = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     right = np.array([-np.sin(az), np.cos(az), 0.0])
     return np.array([right, np.cross(to_viewer, right), to_viewer])
 
-
-def plot_compare(previews_or_meshes, logs, path, up="z"):
-    """Side-by-side runs: one preview per variant (a mesh, or an image from render_views)
-    and, below, their total losses on one log axis."""
-    plt = pyplot()
-    names = list(previews_or_meshes)
+def plot_compare(meshes, logs, path, up="z"):
+    """Side-by-side runs: a preview of each one's mesh and, below, their total losses."""
+    plt, names = pyplot(), list(meshes)
     fig = plt.figure(figsize=(max(2.6 * len(names), 6), 5.6), dpi=100)
     grid = fig.add_gridspec(2, len(names), height_ratios=(1, 0.9))
+    loss_ax = fig.add_subplot(grid[1, :])
     for i, name in enumerate(names):
-        shown = previews_or_meshes[name]
-        if not isinstance(shown, np.ndarray):
-            shown = render_views(shown, PREVIEW_VIEWS[:1], size=256, up=up)[0]  # the panel's size
         ax = fig.add_subplot(grid[0, i])
-        ax.imshow(shown)
+        ax.imshow(render_views(meshes[name], PREVIEW_VIEWS[:1], size=256, up=up)[0])
         # the colour of its loss curve; a long name on two lines, to stay over its panel
         ax.set_title(textwrap.fill(name, 30), color=f"C{i}", fontsize=10)
         ax.set_axis_off()
-    ax = fig.add_subplot(grid[1, :])
-    for i, name in enumerate(names):
         rows = logs[name]
-        ax.plot([float(row["step"]) for row in rows], [float(row["total"]) for row in rows],
-                color=f"C{i}", lw=1, label=name)
-    ax.set(yscale="log", xlabel="step", ylabel="total loss")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+        loss_ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows], color=f"C{i}", lw=1,
+                     label=name)
+    loss_ax.set(yscale="log", xlabel="step", ylabel="total loss")
+    loss_ax.grid(True, alpha=0.3)
+    loss_ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
-
 def compare_table(results):
-    """A Markdown table of the variants' metrics, like the report's Table 1."""
+    """A Markdown table of the runs' metrics, like the report's Table 1 ('-' without a ground truth)."""
     lines = ["| method | Chamfer | Hausdorff | IoU | components | train s |",
              "|---|---:|---:|---:|---:|---:|"]
     for name, r in results.items():
-        if "chamfer" in r:
-            lines.append(f"| {name} | {r['chamfer']:.4g} | {r['hausdorff']:.4g} | {r['iou']:.4f} "
-                         f"| {r['components']} | {r['train_seconds']:.1f} |")
-        else:  # no ground truth to measure against
-            lines.append(f"| {name} | - | - | - | - | {r['train_seconds']:.1f} |")
+        measured = (f"{r['chamfer']:.4g} | {r['hausdorff']:.4g} | {r['iou']:.4f} | {r['components']}"
+                    if "chamfer" in r else "- | - | - | -")
+        lines.append(f"| {name} | {measured} | {r['train_seconds']:.1f} |")
     return "\n".join(lines) + "\n"
-
 
 # ----------------------------------------------------------------------------
 # Outputs, written whole or not at all.
 
-
 def write_atomic(path, write):
-    """Call write(tmp_path) for a temporary file beside `path`, then rename it over `path`:
-    a crash leaves no half-written output. The temporary file is created new (not an existing
-    file or a link), with the permissions of any new file."""
+    """Call write(tmp) for a new temporary file beside `path` (not an existing file or a link),
+    then rename it over `path`: a crash leaves no half-written output."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.{os.urandom(4).hex()}.tmp{path.suffix}")  # suffix: the format
     os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))  # a new file of ours
@@ -1312,24 +1126,18 @@ def write_atomic(path, write):
         tmp.unlink(missing_ok=True)
         raise
 
-
 def write_outputs(out, writers):
-    """Write each output {name: write(tmp_path)} into the folder `out` with write_atomic.
-    On a full disk the others are still tried, then a UserError says which are complete."""
+    """Write each output {name: write(tmp)} into the folder `out` with write_atomic, in order; on a full
+    disk a UserError says which are complete."""
     out.mkdir(exist_ok=True)
-    done, failed = [], []
-    for name, write in writers.items():
+    for i, (name, write) in enumerate(writers.items()):
         try:
             write_atomic(out / name, write)
-            done.append(name)
         except OSError as e:
-            if e.errno not in (errno.ENOSPC, errno.EDQUOT):
-                raise
-            failed.append(name)
-    if failed:
-        raise UserError(f"{out}: the disk is full, so {', '.join(failed)} could not be written; "
-                        f"complete: {', '.join(done) or 'nothing'}")
-
+            if e.errno in (errno.ENOSPC, errno.EDQUOT):
+                raise UserError(f"{out}: the disk is full, so {name} could not be written; "
+                                f"complete: {', '.join(list(writers)[:i]) or 'nothing'}")
+            raise
 
 def write_csv(path, rows):
     with open(path, "w", newline="") as f:
@@ -1337,10 +1145,8 @@ def write_csv(path, rows):
         writer.writeheader()
         writer.writerows(rows)
 
-
 def write_json(path, obj):
     Path(path).write_text(json.dumps(obj, indent=2) + "\n")
-
 
 def save_model(field, path):
     """The state dict, serialised in memory first: torch.save reports a full disk as a
@@ -1349,10 +1155,9 @@ def save_model(field, path):
     torch.save(field.state_dict(), buffer)
     Path(path).write_bytes(buffer.getbuffer())
 
-
 def prepare_out_dir(out, names, inputs):
-    """Create the output folder; refuse one we cannot write, or whose outputs (`names`)
-    would overwrite an input."""
+    """Create the output folder; refuse one we cannot write, or whose outputs (`names`) would
+    overwrite an input."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
@@ -1367,19 +1172,15 @@ def prepare_out_dir(out, names, inputs):
         raise UserError(f"--out {out}: cannot write there ({e.strerror})")
     return out
 
-
 OUTPUT_FILES = ("mesh.ply", "losses.csv", "settings.json", "model.pt", "losses.png", "slice.png",
                 "preview.png", "metrics.json")
-
 
 # ----------------------------------------------------------------------------
 # Command line: one option per Settings field, plus the input and the output folder.
 
-
 class ArgumentParser(argparse.ArgumentParser):
     def error(self, message):  # one line, no usage block: the bad-input contract
         raise UserError(message)
-
 
 def make_parser():
     parser = ArgumentParser(description="Fit a neural SDF to a point cloud (see the docstring).")
@@ -1398,27 +1199,24 @@ def make_parser():
                         help="cpu: the defaults below; paper: the official code's GPU size, "
                              + json.dumps(PAPER_PRESET) + " (default: cpu)")
     for setting in dataclasses.fields(Settings):
-        meta, option = setting.metadata, "--" + setting.name.replace("_", "-")
+        meta, option, default = setting.metadata, "--" + setting.name.replace("_", "-"), setting.default
         # a knob that a preset fills in (default None) names each preset's value in its help
-        default = setting.default
         shown = f"{default:.4g}" if type(default) is float else default
         help_text = meta["help"].replace("%", "%%") + ("" if default is None else f" (default: {shown})")
         if setting.type is bool:
             parser.add_argument(option, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
                                 help=help_text)
             continue
-        kind = str if meta["choices"] else float if setting.default is None else setting.type
+        kind = str if meta["choices"] else float if default is None else setting.type
         parser.add_argument(option, type=kind, choices=meta["choices"], default=argparse.SUPPRESS,
                             metavar=None if meta["choices"] else kind.__name__.upper(), help=help_text)
     return parser
 
-
 def parse_args(argv):
-    """The variants to run (a name and Settings each: one, or several for --compare),
-    the input, the output folder and the ground-truth mesh of a command line."""
+    """The runs of a command line ({name: Settings}: "run", or those of --compare), the input, the
+    output folder and the ground-truth mesh."""
     args = vars(make_parser().parse_args(argv))
-    input_path, out, gt, preset = args.pop("input"), args.pop("out"), args.pop("gt"), args.pop("preset")
-    runs = args.pop("compare")
+    input_path, out, gt, preset, runs = (args.pop(k) for k in ("input", "out", "gt", "preset", "compare"))
     if runs is not None and not runs:
         raise UserError("--compare: expected a comma-separated list of runs, got none")
     knob_of = {name: knob_name for knob_name in ("noise", "loss")
@@ -1428,8 +1226,7 @@ def parse_args(argv):
     for run_name in runs or ["run"]:
         change = {}
         for name in [part.strip() for part in run_name.split("+")] if runs else []:
-            knob_name = knob_of.get(name)
-            if knob_name is None:
+            if (knob_name := knob_of.get(name)) is None:
                 raise UserError(f"--compare: {name!r} is neither an SP schedule "
                                 f"({', '.join(SCHEDULE_PRESETS)}) nor a loss ({', '.join(LOSS_PRESETS)})")
             if knob_name in change:
@@ -1441,8 +1238,7 @@ def parse_args(argv):
         if change in seen:
             raise UserError(f"--compare: {run_name!r} repeats a run; expected a list without repeats")
         seen.append(change)
-        # the preset's SP belongs to its own schedule, not to another one, and not to
-        # HotSpot, which runs without SP unless told
+        # the preset's SP belongs to its own schedule, and not to HotSpot, which runs without SP unless told
         hotspot = change.get("loss", args.get("loss")) == "hotspot"
         schedule = change.get("noise", args.get("noise", None if hotspot else paper.get("noise")))
         own = {k: v for k, v in paper.items()
@@ -1453,18 +1249,17 @@ def parse_args(argv):
             raise UserError(f"--compare: {e}" if change else str(e))
     return variants, input_path, out or str(Path("out") / Path(input_path).stem), gt
 
-
 def run(cloud: PointCloud, s: Settings, out, input_path):
     """Train, mesh, measure and draw; write every output into the folder `out`."""
     t0 = time.perf_counter()
     field, log = train(cloud, s)
     seconds = time.perf_counter() - t0
     print(f"trained {s.iters} steps in {seconds:.1f} s ({1000 * seconds / s.iters:.0f} ms/step), "
-        f"final loss {log[-1]['total']:.4g}")
+          f"final loss {log[-1]['total']:.4g}")
     t0 = time.perf_counter()
     mesh = extract_mesh(evaluate_grid(field, s.resolution, s.lipschitz), cloud)
     print(f"meshed at {s.resolution}^3 in {time.perf_counter() - t0:.1f} s: "
-        f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
+          f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
     values, (u, v, normal) = sdf_slice(field, cloud)
     name = Path(input_path).name
     write_outputs(Path(out), {  # the small files first, the model (the largest) last
@@ -1472,8 +1267,7 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
         "losses.csv": lambda tmp: write_csv(tmp, log),
         "mesh.ply": lambda tmp: mesh.export(tmp),
         "losses.png": lambda tmp: plot_losses(log, tmp),
-        "slice.png": lambda tmp: plot_slice(values, tmp, title=f"{name}: f on the plane {normal} = 0",
-                                            labels=(u, v)),
+        "slice.png": lambda tmp: plot_slice(values, tmp, f"{name}: f on the plane {normal} = 0", (u, v)),
         "preview.png": lambda tmp: render_preview(mesh, tmp, name, preview_up(s, input_path)),
         "model.pt": lambda tmp: save_model(field, tmp)})
     metrics = None
@@ -1481,11 +1275,10 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
         t0 = time.perf_counter()
         metrics = dict(mesh_metrics(mesh, cloud.gt_mesh, s.samples), train_seconds=round(seconds, 1))
         print(f"metrics ({metrics['samples']} samples, {time.perf_counter() - t0:.0f} s): "
-            + ", ".join(f"{k} {metrics[k]:.4g}" for k in ("chamfer", "hausdorff", "iou", "components")))
+              + ", ".join(f"{k} {metrics[k]:.4g}" for k in ("chamfer", "hausdorff", "iou", "components")))
         write_outputs(Path(out), {"metrics.json": lambda tmp: write_json(tmp, metrics)})
     print(f"wrote {out}/")
     return dict(field=field, mesh=mesh, log=log, metrics=metrics, train_seconds=seconds)
-
 
 def compare(cloud: PointCloud, variants, out, input_path):
     """Run each variant into out/<name>/, then tabulate and draw them side by side."""
@@ -1495,15 +1288,13 @@ def compare(cloud: PointCloud, variants, out, input_path):
         results[name] = run(cloud, s, Path(out) / name, input_path)
     table = compare_table({name: r["metrics"] or dict(train_seconds=r["train_seconds"])
                            for name, r in results.items()})
-    meshes = {name: r["mesh"] for name, r in results.items()}
-    logs = {name: r["log"] for name, r in results.items()}
     up = preview_up(next(iter(variants.values())), input_path)  # the variants share the input
     write_outputs(Path(out), {
         "compare.md": lambda tmp: Path(tmp).write_text(table),
-        "compare.png": lambda tmp: plot_compare(meshes, logs, tmp, up)})
+        "compare.png": lambda tmp: plot_compare({name: r["mesh"] for name, r in results.items()},
+                                                {name: r["log"] for name, r in results.items()}, tmp, up)})
     print(table)
     return results
-
 
 def main(argv=None):
     try:
@@ -1547,7 +1338,6 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("error: interrupted; the outputs written so far are complete", file=sys.stderr)
         sys.exit(130)
-
 
 if __name__ == "__main__":
     main()

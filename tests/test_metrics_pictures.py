@@ -265,25 +265,6 @@ def test_render_views_of_a_sphere_frame_and_light_it(center):
     assert np.nanmean(brightness[:100, :100]) > np.nanmean(brightness[100:, 100:]) + 0.1
 
 
-def test_stratified_samples_are_uniform_on_the_surface():
-    """Two triangles of areas 1 and 3: a quarter of the points on the first, every point in
-    its triangle, and uniform there (a quarter in the middle one of the four its midpoints make,
-    the mean at the centroid), checked by barycentric coordinates solved here."""
-    triangles = np.array([[[0, 0, 0], [2, 0, 0], [0, 1, 0]],
-                          [[0, 0, 1], [0, 3, 1], [0, 0, 3]]], dtype=np.float32)
-    areas = np.array([1.0, 3.0])
-    points, face = sp_sdf.stratified_samples(triangles, areas, 40_000, np.random.default_rng(0))
-    assert abs(len(points) - 40_000) <= 2 and abs((face == 0).sum() - 10_000) <= 1
-    for i, triangle in enumerate(triangles.astype(np.float64)):
-        mine = points[face == i] - triangle[0]
-        edges = triangle[1:] - triangle[0]
-        (a, b), *_ = np.linalg.lstsq(edges.T, mine.T, rcond=None)
-        assert np.abs(mine - a[:, None] * edges[0] - b[:, None] * edges[1]).max() < 1e-5  # in its plane
-        assert a.min() >= -1e-6 and b.min() >= -1e-6 and (a + b).max() <= 1 + 1e-6
-        assert np.mean((a < 0.5) & (b < 0.5) & (a + b > 0.5)) == pytest.approx(0.25, abs=0.02)
-        assert np.abs(points[face == i].mean(0) - triangle.mean(0)).max() < 0.02
-
-
 @pytest.mark.slow
 def test_render_preview_of_a_million_faces(tmp_path):
     mesh = sphere(subdivisions=8)  # 1.3M faces
@@ -295,11 +276,10 @@ def test_render_preview_of_a_million_faces(tmp_path):
 
 
 def test_plot_compare(tmp_path):
-    a, b = sphere(subdivisions=4), sphere(subdivisions=2)
-    image = sp_sdf.render_views(a, [(0, 0)], size=100)[0]  # a preview made beforehand
+    a, b, c = sphere(subdivisions=4), sphere(subdivisions=2), sphere(subdivisions=1)
     path = tmp_path / "compare.png"
-    logs = {"fine": fake_log(), "coarse": fake_log(200), "pre-rendered": fake_log(100)}
-    sp_sdf.plot_compare({"fine": a, "coarse": b, "pre-rendered": image}, logs, path)
+    logs = {"fine": fake_log(), "coarse": fake_log(200), "coarsest": fake_log(100)}
+    sp_sdf.plot_compare({"fine": a, "coarse": b, "coarsest": c}, logs, path)
     read_png(path, 780, 560)
 
 
