@@ -19,7 +19,8 @@ References
 [2] Mueller et al. Instant neural graphics primitives with a multiresolution hash encoding. TOG 2022.
 [3] Sitzmann et al. Implicit neural representations with periodic activation functions. NeurIPS 2020.
 [4] Wang et al. HotSpot: SDF optimization with an asymptotically sufficient condition. CVPR 2025.
-[5] Jacobson et al. Robust inside-outside segmentation using generalized winding numbers. TOG 2013.
+[5] Jacobson et al. Robust inside-outside segmentation using generalized winding numbers. TOG 2013;
+    Barill et al. Fast winding numbers for soups and clouds. TOG 2018.
 """
 import argparse
 import csv
@@ -128,7 +129,8 @@ class Settings:
     # the solid are no surface an SDF can have: fitted, they leave hollow specks inside
     drop_inner: bool = knob(True, "drop the points of a mesh that have its solid on both sides")
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
-    lipschitz: float = knob(2.0, "mesh: f only where the surface can be if |grad f| <= this (0: all)", ge=0)
+    lipschitz: float = knob(2.0, "meshing computes f only where the surface can be if |grad f| <= this "
+                                 "(0: everywhere)", ge=0)
     up: str = knob("auto", "the previews' up axis; auto: y for an .obj (the OBJ convention), else z",
                    choices=("auto", "x", "y", "z"))
     samples: int = knob(100_000, "points sampled for each metric", ge=1, le=10_000_000)
@@ -350,7 +352,8 @@ class HashEncoding(nn.Module):
 
     def vertex_row(self, i, res):
         """The row, within its level, of the vertices i = [i_0, ...] (a tensor per axis): sum_k i_k
-        (res+1)^k on a dense level, else the hash (in int64, whose low 32 bits are tiny-cuda-nn's)."""
+        (res+1)^k on a dense level, else the hash (in int64, whose low 32 bits are tiny-cuda-nn's uint32
+        products; mod T keeps the low bits)."""
         if (res + 1) ** self.dim <= self.table_size:
             return sum(i_k * (res + 1) ** k for k, i_k in enumerate(i))
         h = i[0] * self.PRIMES[0]
@@ -390,7 +393,8 @@ class SDFField(nn.Module):
     def geometric_init(self, radius):
         """SAL/IDR initialisation: hidden weights N(0, 2/width) and a last layer of mean sqrt(pi/width)
         make a ReLU-like MLP compute |x| in expectation, the bias -radius a sphere's SDF (Softplus
-        rounds the tip: at width 64 f(0) is about 0.11 - radius). The encoding's inputs start at 0."""
+        rounds the tip: at width 64 f(0) is about 0.11 - radius). The encoding's input weights start at 0:
+        the grid adds detail later."""
         for layer in self.hidden:
             nn.init.normal_(layer.weight, 0.0, math.sqrt(2 / layer.out_features))
             nn.init.zeros_(layer.bias)
@@ -786,10 +790,10 @@ def speed_up_cpu():
     mallopt(M_TRIM_THRESHOLD, 2 ** 31 - 1)  # and freed memory kept for reuse
 
 def memory_needed(s: Settings, dim=3):
-    """Roughly the bytes a run needs beyond Python and PyTorch, by part: what a chunk keeps for
-    the backward pass (per point 16 F + 32 bytes per corner of every level, 36 per hidden unit,
-    1.6x for the plain field: tests/bench.py memory), the batch, the parameters five times
-    (values, gradient, Adam's two averages, the summed table gradient), the grid three times."""
+    """Roughly the bytes a run needs beyond Python and PyTorch, by part: `chunk`, what a chunk keeps for
+    the backward pass (per point 16 F + 32 bytes per corner of every level, 36 per hidden unit, 1.6x
+    for the plain field: tests/bench.py memory); `batch`; `parameters`, five times over (values,
+    gradient, Adam's two averages, the summed table gradient); `meshing`, the grid three times."""
     per_point = s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers
     table = s.features * s.levels * min(2 ** s.log2_table, (s.finest_res + 1) ** dim)
     mlp = (dim + s.levels * s.features + s.hidden * (s.layers + 1)) * s.hidden
@@ -860,7 +864,7 @@ def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
     coarse = f_at(torch.cartesian_prod(*[coarse_axis] * 3)).view((len(coarse_axis),) * 3)
     positive = (coarse > 0).float()[None, None]
     mixed = (F.max_pool3d(positive, 3, 1, 1) + F.max_pool3d(-positive, 3, 1, 1))[0, 0] > 0  # max > min
-    near = mixed | (coarse.abs() <= lipschitz * (block / 2 + 1) * math.sqrt(3) * spacing) | (lipschitz == 0)
+    near = mixed | (coarse.abs() <= lipschitz * (block / 2 + 1) * math.sqrt(3) * spacing) | (lipschitz <= 0)
     nearest = (torch.arange(res, device=device) + block // 2) // block  # per axis
     at = nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]
     values, exact = coarse[at], near[at]
@@ -996,7 +1000,7 @@ def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
 
 def iso_levels(values, step=0.05, reach=3.5):
     """The non-zero multiples of `step` between the values' extremes, none beyond |f| = reach (a
-    distance in the box is below 2 sqrt(3); a diverged field would get lines by the thousand)."""
+    distance in the box is below 2 sqrt(3); a diverged field would get lines by the hundred thousand)."""
     lo, hi = max(values.min(), -reach), min(values.max(), reach)
     steps = np.arange(np.ceil(lo / step), np.floor(hi / step) + 1)
     return step * steps[steps != 0]
@@ -1127,17 +1131,21 @@ def write_atomic(path, write):
         raise
 
 def write_outputs(out, writers):
-    """Write each output {name: write(tmp)} into the folder `out` with write_atomic, in order; on a full
-    disk a UserError says which are complete."""
+    """Write each output {name: write(tmp)} into the folder `out` with write_atomic. On a full disk
+    the others are still tried, then a UserError says which are complete."""
     out.mkdir(exist_ok=True)
-    for i, (name, write) in enumerate(writers.items()):
+    done, failed = [], []
+    for name, write in writers.items():
         try:
             write_atomic(out / name, write)
+            done.append(name)
         except OSError as e:
-            if e.errno in (errno.ENOSPC, errno.EDQUOT):
-                raise UserError(f"{out}: the disk is full, so {name} could not be written; "
-                                f"complete: {', '.join(list(writers)[:i]) or 'nothing'}")
-            raise
+            if e.errno not in (errno.ENOSPC, errno.EDQUOT):
+                raise
+            failed.append(name)
+    if failed:
+        raise UserError(f"{out}: the disk is full, so {', '.join(failed)} could not be written; "
+                        f"complete: {', '.join(done) or 'nothing'}")
 
 def write_csv(path, rows):
     with open(path, "w", newline="") as f:
