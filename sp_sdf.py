@@ -170,8 +170,12 @@ LOSS_PRESETS = {
 # SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a third:
 # at 2 % and this budget the grid fits the data at once and false insides form in holes; at 20 %
 # the MLP fits the coarse shape first (tutorial, section 6).
-SCHEDULE_PRESETS = {"none": dict(alpha=0.0, sp_frac=0.0), "exp": dict(alpha=0.2, sp_frac=0.5),
-                    "constant": dict(alpha=0.02, sp_frac=1 / 3), "sine": dict(alpha=0.4, sp_frac=0.5)}
+SCHEDULE_PRESETS = {
+    "none": dict(alpha=0.0, sp_frac=0.0),
+    "exp": dict(alpha=0.2, sp_frac=0.5),
+    "constant": dict(alpha=0.02, sp_frac=1 / 3),
+    "sine": dict(alpha=0.4, sp_frac=0.5),
+}
 # The official code's GPU setup: its sizes, weight normalisation, and SP at alpha 0.02 of the
 # [0, 1] cube (2.1 % of the shape's diagonal) held for the first quarter of training.
 PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
@@ -860,14 +864,18 @@ def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
         return torch.cat([field(index[i:i + chunk].float() * spacing - 1)
                           for i in range(0, len(index), chunk)])
 
-    coarse_axis = (torch.arange(-(-(res - 1) // block) + 1, device=device) * block).clamp(max=res - 1)
-    coarse = f_at(torch.cartesian_prod(*[coarse_axis] * 3)).view((len(coarse_axis),) * 3)
-    positive = (coarse > 0).float()[None, None]
-    mixed = (F.max_pool3d(positive, 3, 1, 1) + F.max_pool3d(-positive, 3, 1, 1))[0, 0] > 0  # max > min
-    near = mixed | (coarse.abs() <= lipschitz * (block / 2 + 1) * math.sqrt(3) * spacing) | (lipschitz <= 0)
-    nearest = (torch.arange(res, device=device) + block // 2) // block  # per axis
-    at = nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]
-    values, exact = coarse[at], near[at]
+    if lipschitz > 0:
+        coarse_axis = (torch.arange(-(-(res - 1) // block) + 1, device=device) * block).clamp(max=res - 1)
+        coarse = f_at(torch.cartesian_prod(*[coarse_axis] * 3)).view((len(coarse_axis),) * 3)
+        positive = (coarse > 0).float()[None, None]
+        mixed = (F.max_pool3d(positive, 3, 1, 1) + F.max_pool3d(-positive, 3, 1, 1))[0, 0] > 0  # max > min
+        near = mixed | (coarse.abs() <= lipschitz * (block / 2 + 1) * math.sqrt(3) * spacing)
+        nearest = (torch.arange(res, device=device) + block // 2) // block  # per axis
+        at = nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]
+        values, exact = coarse[at], near[at]
+    else:
+        values = torch.empty(res, res, res, device=device)
+        exact = torch.ones(res, res, res, dtype=torch.bool, device=device)
     for start in range(0, res, 16):  # a slab of x at a time: the index list stays small
         index = exact[start:start + 16].nonzero()
         index[:, 0] += start
@@ -1095,8 +1103,8 @@ def plot_compare(meshes, logs, path, up="z"):
         ax.set_title(textwrap.fill(name, 30), color=f"C{i}", fontsize=10)
         ax.set_axis_off()
         rows = logs[name]
-        loss_ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows], color=f"C{i}", lw=1,
-                     label=name)
+        loss_ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows],
+                     color=f"C{i}", lw=1, label=name)
     loss_ax.set(yscale="log", xlabel="step", ylabel="total loss")
     loss_ax.grid(True, alpha=0.3)
     loss_ax.legend(fontsize=8)
@@ -1296,11 +1304,12 @@ def compare(cloud: PointCloud, variants, out, input_path):
         results[name] = run(cloud, s, Path(out) / name, input_path)
     table = compare_table({name: r["metrics"] or dict(train_seconds=r["train_seconds"])
                            for name, r in results.items()})
+    meshes = {name: r["mesh"] for name, r in results.items()}
+    logs = {name: r["log"] for name, r in results.items()}
     up = preview_up(next(iter(variants.values())), input_path)  # the variants share the input
     write_outputs(Path(out), {
         "compare.md": lambda tmp: Path(tmp).write_text(table),
-        "compare.png": lambda tmp: plot_compare({name: r["mesh"] for name, r in results.items()},
-                                                {name: r["log"] for name, r in results.items()}, tmp, up)})
+        "compare.png": lambda tmp: plot_compare(meshes, logs, tmp, up)})
     print(table)
     return results
 
