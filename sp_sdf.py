@@ -27,17 +27,18 @@ import csv
 import ctypes
 import dataclasses
 import errno
+import functools
 import io
 import itertools
 import json
 import math
+import operator
 import os
 import sys
 import tempfile
 import textwrap
 import time
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -50,12 +51,11 @@ DIAGONAL = 1.9  # inputs are scaled so that their bounding-box diagonal is this 
 
 # ----------------------------------------------------------------------------
 # Settings: every knob of the method, with its reason. The CLI is made from it.
-
 def knob(default, help, choices=None, ge=None, gt=None, le=None):
     """A settings field: its default, a help text, and the values that make sense."""
-    return field(default=default, metadata=dict(help=help, choices=choices, ge=ge, gt=gt, le=le))
+    return dataclasses.field(default=default, metadata=dict(help=help, choices=choices, ge=ge, gt=gt, le=le))
 
-@dataclass
+@dataclasses.dataclass
 class Settings:
     # training
     iters: int = knob(500, "training steps (the report: 500)", ge=1)
@@ -65,12 +65,11 @@ class Settings:
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
     lr_table: float | None = knob(None, "the hash table's Adam learning rate [hotspot 3e-3, else 1e-3]", gt=0)
     seed: int = knob(0, "random seed: the same seed repeats a run on the same machine, to rounding",
-                    ge=0, le=2 ** 32 - 1)
+                     ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
     # losses (6) and (10); a None is filled in by LOSS_PRESETS or SCHEDULE_PRESETS
-    loss: str = knob("siren-heat", "siren-heat: eq. (6) with the heat loss (9) for the off-surface loss (5); "
-                                   "siren: (6); hotspot: (10), needs no normals",
-                     choices=("siren-heat", "siren", "hotspot"))
+    loss: str = knob("siren-heat", "siren-heat: (6) with the heat loss (9) as the off-surface loss (5); "
+                     "siren: (6); hotspot: (10), without normals", choices=("siren-heat", "siren", "hotspot"))
     w_surface: float | None = knob(None, "weight of the surface loss (2) [hotspot 350, else 3e3]", ge=0)
     w_normal: float | None = knob(None, "weight of the normal loss (3) [hotspot 0, else 1e2]", ge=0)
     w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first [hotspot 3, else 5]", ge=0)
@@ -80,17 +79,14 @@ class Settings:
                                    "1 - grad f . n, the report's formula", choices=("cos", "dot"))
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, else 3]", gt=0)
-    # HotSpot's schedules (configs/hotspot_nie.toml): held for the first `hold` of training, then
-    # linear to `ramp` times the start. A small lambda makes the heat long-ranged, to clear false
-    # surfaces far from the data; the growing lambda then sharpens it towards the distance (14)-(15).
+    # HotSpot's schedules (ramp): a small lambda clears far false surfaces, a growing one sharpens f (15)
     eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [hotspot 10, else 1]", gt=0)
     eikonal_hold: float | None = knob(None, "... held for this share [hotspot 0.2, else 1]", ge=0, le=1)
     heat_ramp: float | None = knob(None, "heat weight at the end / at first [siren 1, else 0.1]", gt=0)
     heat_hold: float | None = knob(None, "... held for this share [siren 1, else 0.8]", ge=0, le=1)
     lambda_ramp: float | None = knob(None, "lambda at the end / at first [siren 1, else 10]", gt=0)
     lambda_hold: float | None = knob(None, "... held for this share [siren 1, else 0.2]", ge=0, le=1)
-    # HotSpot's off-surface samples: half from a Gaussian where the shape is, weighted by
-    # uniform / sampling density so that the heat term still estimates its integral (9)
+    # HotSpot's off-surface samples: half where the shape is, weighted so that the heat term estimates (9)
     off_gaussian: float | None = knob(None, "fraction of the off-surface points from N(0, off_sigma^2 I) "
                                             "(the rest uniform) [siren 0, else 0.5]", ge=0, le=1)
     off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis", gt=0, le=2)
@@ -105,8 +101,7 @@ class Settings:
     exp_floor: float = knob(0.01, "exp: alpha decays to this fraction of its start", gt=0, le=1)
     sine_cycles: float = knob(5.0, "sine: number of oscillations N_osc during the SP phase", ge=0)
     alpha_final: float = knob(0.0, "sine: alpha_final of the report's formula (diagonal fraction)", ge=0)
-    # the field; 2^16 table rows, not the official 2^19: in 500 steps of 10k points the
-    # larger table fits about as well (tutorial, 6), and the smaller one stays in the CPU's caches
+    # the field; 2^16 table rows, not the official 2^19: as good in 500 steps (tutorial, 6), and cache-sized
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
     log2_table: int = knob(16, "log2 of the hash-table rows per level (the official code: 19)", ge=4, le=24)
@@ -119,14 +114,12 @@ class Settings:
     skip: int = knob(0, "hidden layer that gets the input again (0: none; the paper preset: 4)", ge=0)
     activation: str = knob("softplus", "softplus (beta 100) or relu, (7)-(8)", choices=("softplus", "relu"))
     weight_norm: bool = knob(False, "weight normalisation, W = g V / |V|, of every layer (the official code)")
-    # 0.1 as the official code: at 0.1 the untrained field has no inside at all (Softplus
-    # rounds the tip, geometric_init), so there is no false inside to empty
+    # 0.1 as the official code: the untrained field then has no inside (geometric_init), hence no false one
     init_radius: float = knob(0.1, "the untrained field is about the SDF of a sphere of this radius", gt=0)
     # data and output
     input_noise: float = knob(0.0, "Gaussian noise added to the input, a fraction of the diagonal", ge=0)
     mesh_points: int = knob(250_000, "points sampled from a mesh input", ge=1)
-    # where parts of a mesh overlap (the cow's head, the robot dog's joints), faces inside
-    # the solid are no surface an SDF can have: fitted, they leave hollow specks inside
+    # where a mesh's parts overlap (the cow's head), faces inside the solid would leave hollow specks
     drop_inner: bool = knob(True, "drop the points of a mesh that have its solid on both sides")
     resolution: int = knob(256, "marching-cubes grid points per axis", ge=2, le=1024)
     lipschitz: float = knob(2.0, "meshing computes f only where the surface can be if |grad f| <= this "
@@ -150,12 +143,9 @@ class Settings:
         if self.finest_res < self.base_res:
             raise ValueError(f"--finest-res must be >= --base-res ({self.base_res}), got {self.finest_res}")
 
-# The report's weights for (6); for (10) the official HotSpot code's, but heat 40 (its 20 weighs a sum
-# of two estimates of (9)) and eikonal 3 (with 1 the inside misses the bracket's far corners in 500
-# steps), and no SP, with which the cage's hollow fills (tutorial, 8.5). The default is (6)
-# with (9) for (5): (5) pushes f from 0 on both sides of a false surface, so it cannot move one;
-# (9) can (tutorial, 6). The table learns at 1e-3 under (6): at 3e-3 it leaves specks where a
-# mesh's parts overlap (the cow's head); (10), without the normal term, needs 3e-3 (tutorial, 6).
+# The report's weights for (6); for (10) HotSpot's, with heat 40 (its 20 weighs two estimates of (9)),
+# eikonal 3, no SP (tutorial, 8.5). The default is (6) with (9) for (5): (5) cannot move a false surface
+# (it pushes f from 0 on both sides), (9) can. The table's rate: 1e-3 for (6), 3e-3 for (10) (tutorial, 6).
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
                   noise="exp", lr_table=1e-3)
 HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
@@ -167,17 +157,15 @@ LOSS_PRESETS = {
     "hotspot": dict(**HEAT_PART, w_surface=350.0, w_normal=0.0, w_eikonal=3.0, eikonal_ramp=10.0,
                     eikonal_hold=0.2, w_offsurface=0.0, noise="none", lr_table=3e-3),
 }
-# SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a third:
-# at 2 % and this budget the grid fits the data at once and false insides form in holes; at 20 %
-# the MLP fits the coarse shape first (tutorial, section 6).
+# SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a third, so that
+# in 500 steps the MLP fits the coarse shape before the grid fits the details (tutorial, section 6).
 SCHEDULE_PRESETS = {
     "none": dict(alpha=0.0, sp_frac=0.0),
     "exp": dict(alpha=0.2, sp_frac=0.5),
     "constant": dict(alpha=0.02, sp_frac=1 / 3),
     "sine": dict(alpha=0.4, sp_frac=0.5),
 }
-# The official code's GPU setup: its sizes, weight normalisation, and SP at alpha 0.02 of the
-# [0, 1] cube (2.1 % of the shape's diagonal) held for the first quarter of training.
+# The official code's GPU setup, and its SP: alpha 0.02 of the [0, 1] cube (2.1 % of the diagonal) for 1/4
 PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
                     log2_table=19, weight_norm=True, noise="constant", alpha=0.021, sp_frac=0.25)
 
@@ -188,20 +176,16 @@ def check_knob(f, value):
         raise ValueError(f"{opt} must be one of {', '.join(m['choices'])}, got {value!r}")
     if isinstance(value, float) and not math.isfinite(value):
         raise ValueError(f"{opt} must be a finite number, got {value}")
-    if m["ge"] is not None and not value >= m["ge"]:
-        raise ValueError(f"{opt} must be >= {m['ge']:g}, got {value:g}")
-    if m["gt"] is not None and not value > m["gt"]:
-        raise ValueError(f"{opt} must be > {m['gt']:g}, got {value:g}")
-    if m["le"] is not None and not value <= m["le"]:
-        raise ValueError(f"{opt} must be <= {m['le']:g}, got {value:g}")
+    for key, sign, holds in (("ge", ">=", operator.ge), ("gt", ">", operator.gt), ("le", "<=", operator.le)):
+        if m[key] is not None and not holds(value, m[key]):
+            raise ValueError(f"{opt} must be {sign} {m[key]:g}, got {value:g}")
 
 # ----------------------------------------------------------------------------
 # Data: an oriented point cloud, normalised to the box of diagonal 1.9 at the origin.
-
 class UserError(Exception):
     """A mistake in the user's input: reported as one 'error:' line, exit status 2."""
 
-@dataclass
+@dataclasses.dataclass
 class PointCloud:
     points: np.ndarray          # (N, 3) float32, normalised coordinates
     normals: np.ndarray | None  # (N, 3) unit outward normals, or None for an x y z file
@@ -295,8 +279,7 @@ def read_mesh(path):
 def sample_mesh(mesh, n, seed, drop_inner=True):
     """n points uniformly on the surface with their faces' outward normals; with drop_inner, less
     those with the solid on both sides (winding number [5] > 0.5 a hair along the normal)."""
-    import trimesh
-    points, face = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    points, face = mesh.sample(n, return_index=True, seed=seed)
     normals = mesh.face_normals[face]
     if drop_inner:
         keep = ~inside(mesh, points + 1e-5 * np.linalg.norm(mesh.extents) * normals)
@@ -305,7 +288,6 @@ def sample_mesh(mesh, n, seed, drop_inner=True):
 
 # ----------------------------------------------------------------------------
 # Hash encoding [2]: features of x, interpolated from grids of 16 resolutions.
-
 class HashEncoding(nn.Module):
     """Multiresolution hash encoding of points in [-1, 1]^dim (dim = 1, 2 or 3), the plain way.
 
@@ -326,13 +308,9 @@ class HashEncoding(nn.Module):
         sizes = [min((r + 1) ** dim, self.table_size) for r in self.resolutions]
         self.offsets = [sum(sizes[:l]) for l in range(levels)]  # each level's first row
         self.n_dense = sum((r + 1) ** dim <= self.table_size for r in self.resolutions)  # dense: a prefix
-        self.dim, self.levels, self.features, self.smoothstep = dim, levels, features, smoothstep
+        self.dim, self.levels, self.smoothstep, self.out_dim = dim, levels, smoothstep, levels * features
         # [2] initialises the table uniformly in +-1e-4, so the encoding starts near zero
         self.table = nn.Parameter(torch.empty(features, sum(sizes)).uniform_(-1e-4, 1e-4))
-
-    @property
-    def out_dim(self):
-        return self.levels * self.features
 
     def forward(self, x):
         """x (N, dim), clamped to the box -> features (N, F * levels); feature f of level l is column
@@ -360,14 +338,11 @@ class HashEncoding(nn.Module):
         products; mod T keeps the low bits)."""
         if (res + 1) ** self.dim <= self.table_size:
             return sum(i_k * (res + 1) ** k for k, i_k in enumerate(i))
-        h = i[0] * self.PRIMES[0]
-        for k in range(1, self.dim):
-            h = h ^ (i[k] * self.PRIMES[k])
+        h = functools.reduce(operator.xor, [i_k * prime for i_k, prime in zip(i, self.PRIMES)])
         return h & (self.table_size - 1)
 
 # ----------------------------------------------------------------------------
 # Field: f(x) = MLP(concat(x, encoding(x))), initialised as a sphere's SDF.
-
 class SDFField(nn.Module):
     """The field, the plain way: nn.Linear layers, and grad f by autograd. With SP the grid is queried
     at q = x + noise (reflected into the box), the MLP sees the clean x, as in the official code. To
@@ -381,11 +356,10 @@ class SDFField(nn.Module):
                                       s.smoothstep)
         self.dim, self.skip = dim, s.skip
         in_dim = dim + self.encoding.out_dim
-        widths = [in_dim] + [s.hidden] * s.layers
         self.hidden = nn.ModuleList()
         for l in range(s.layers):  # the skip layer sees concat(h, input) / sqrt(2)
             extra = in_dim if l + 1 == s.skip else 0
-            self.hidden.append(nn.Linear(widths[l] + extra, widths[l + 1]))
+            self.hidden.append(nn.Linear((s.hidden if l else in_dim) + extra, s.hidden))
         self.out = nn.Linear(s.hidden, 1)
         self.act = nn.Softplus(beta=100) if s.activation == "softplus" else nn.ReLU()
         self.geometric_init(s.init_radius)
@@ -428,10 +402,8 @@ class SDFField(nn.Module):
         return f, grad
 
 # ----------------------------------------------------------------------------
-# The same computation, faster: all levels in one gather, the points along the last axis of every
-# array (long rows for each operation), the table's gradient and grad f written out by hand.
-# Settings.fast chooses; tests/test_encoding.py checks that the two agree, tests/bench.py times them.
-
+# The same computation, faster (Settings.fast): all levels in one gather, the points along every array's
+# last axis, the table's gradient and grad f written out; tests/test_encoding.py checks that both agree.
 class FastHashEncoding(HashEncoding):
     """HashEncoding for all levels at once, and on request the features' derivatives d features / dx.
     Arrays are laid out (..., level, ..., point); a cell's 2^dim corners c are numbered c_0 slowest."""
@@ -509,13 +481,12 @@ class Interpolate(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, table, index, t, dt):
-        ctx.save_for_backward(index, t, dt)
-        ctx.table_shape = table.shape
+        ctx.save_for_backward(table, index, t, dt)
         return interpolate(table, index, t, dt, jacobian=True)
 
     @staticmethod
     def backward(ctx, g_features, g_slopes):
-        index, t, dt = ctx.saved_tensors
+        table, index, t, dt = ctx.saved_tensors
         L, dim = t.shape[:2]
         g_values = g_features.unflatten(0, (-1, L))[:, :, None]              # (F, L, 1, N)
         g_diffs = list(g_slopes.unflatten(1, (-1, L))[:, :, :, None]
@@ -524,7 +495,7 @@ class Interpolate(torch.autograd.Function):
             tk = t[:, k, None]
             g_values = undo_lerp(g_values, tk, g_diffs[k])
             g_diffs[k + 1:] = [undo_lerp(g, tk) for g in g_diffs[k + 1:]]
-        g_table = torch.zeros(ctx.table_shape, dtype=g_values.dtype, device=g_values.device)
+        g_table = torch.zeros_like(table)
         g_table.scatter_add_(1, index.flatten().expand(len(g_table), -1), g_values.flatten(1))
         return g_table, None, None, None
 
@@ -595,7 +566,6 @@ def make_field(s: Settings, dim=3):
 
 # ----------------------------------------------------------------------------
 # Losses: each term is a Monte-Carlo estimate of the report's integral.
-
 def surface_loss(f_surface):
     """(2): the field vanishes on the surface samples."""
     return f_surface.abs().mean()
@@ -628,9 +598,7 @@ LOSS_TERMS = ("surface", "normal", "eikonal", "offsurface", "heat")
 def ramp(t, start, factor, hold):
     """HotSpot's schedule at the fraction t of training: `start` until t = hold, then linear to
     factor * start at t = 1."""
-    if t <= hold:
-        return start
-    return start * (1 + (factor - 1) * (t - hold) / (1 - hold))
+    return start if t <= hold else start * (1 + (factor - 1) * (t - hold) / (1 - hold))
 
 def loss_weights(t, s: Settings):
     """Each term's weight, and the heat loss's lambda, at the fraction t of training (ramp)."""
@@ -650,12 +618,11 @@ def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=Non
     share = dict.fromkeys(LOSS_TERMS, 1.0) if batch is None else dict(
         surface=n_surface / batch, normal=n_surface / batch, eikonal=len(f) / (2 * batch),
         offsurface=n_off / batch, heat=n_off / batch)
-    f_off, grad_off = f[n_surface:], grad[n_surface:]
     compute = dict(surface=lambda: surface_loss(f[:n_surface]),
                    normal=lambda: normal_loss(grad[:n_surface], normals, s.normal_form),
                    eikonal=lambda: eikonal_loss(grad),
-                   offsurface=lambda: offsurface_loss(f_off, s.gamma),
-                   heat=lambda: heat_loss(f_off, grad_off, weights["lambda"], importance))
+                   offsurface=lambda: offsurface_loss(f[n_surface:], s.gamma),
+                   heat=lambda: heat_loss(f[n_surface:], grad[n_surface:], weights["lambda"], importance))
     return {name: weights[name] * share[name] * compute[name]()
             for name in LOSS_TERMS if weights[name] > 0 and share[name] > 0}
 
@@ -678,7 +645,6 @@ def offsurface_points(n, dim, s: Settings, device):
 
 # ----------------------------------------------------------------------------
 # Stochastic preconditioning [1]: query the hash grid at x + alpha * N(0, I).
-
 def sp_alpha(step, s: Settings):
     """alpha at a training step, as a fraction of the bounding-box diagonal. Every schedule stops at
     the end of the SP phase: alpha is exactly 0 afterwards, so the rest of training fits the sharp
@@ -708,7 +674,6 @@ def sp_noise(x, alpha):
 
 # ----------------------------------------------------------------------------
 # Training loop.
-
 def pick_device(name):
     available = dict(cuda=torch.cuda.is_available(), mps=torch.backends.mps.is_available(), cpu=True)
     if name == "auto":
@@ -736,8 +701,7 @@ def train(cloud: PointCloud, s: Settings, progress=True, field=None):
         terms = training_step(field, opt, points, normals, s, alpha, loss_weights(step / s.iters, s))
         log.append(dict(step=step, seconds=time.perf_counter() - start, alpha=alpha,
                         total=sum(terms.values()), **terms))
-        if step % 10 == 0 or step == s.iters - 1:
-            bar.set_postfix(loss=f"{log[-1]['total']:.3g}", alpha=f"{alpha:.3g}")
+        bar.set_postfix(loss=f"{log[-1]['total']:.3g}", alpha=f"{alpha:.3g}", refresh=False)
     return field, log
 
 def make_optimizer(field, s: Settings):
@@ -777,9 +741,7 @@ def training_step(field, opt, points, normals, s: Settings, alpha, weights=None)
     return {name: total.item() for name, total in totals.items()}
 
 # ----------------------------------------------------------------------------
-# Speed and memory: the CPU's C runtime set up for fast steps; settings that would not
-# fit in memory refused before anything runs.
-
+# Speed and memory: the CPU's C runtime set up for fast steps; settings too big for memory refused.
 def speed_up_cpu():
     """Flush subnormal numbers to zero (far from the surface Softplus(beta=100) underflows into them,
     which CPUs compute many times slower), and let glibc keep the memory a step frees for the next,
@@ -794,10 +756,9 @@ def speed_up_cpu():
     mallopt(M_TRIM_THRESHOLD, 2 ** 31 - 1)  # and freed memory kept for reuse
 
 def memory_needed(s: Settings, dim=3):
-    """Roughly the bytes a run needs beyond Python and PyTorch, by part: `chunk`, what a chunk keeps for
-    the backward pass (per point 16 F + 32 bytes per corner of every level, 36 per hidden unit, 1.6x
-    for the plain field: tests/bench.py memory); `batch`; `parameters`, five times over (values,
-    gradient, Adam's two averages, the summed table gradient); `meshing`, the grid three times."""
+    """Roughly the bytes a run needs beyond Python and PyTorch, by part: `chunk`, what a chunk keeps for the
+    backward pass (per point, as tests/bench.py memory measures it); `batch`; `parameters`, five times over
+    (values, gradient, Adam's two averages, the summed table gradient); `meshing`, the grid three times."""
     per_point = s.levels * 2 ** dim * (16 * s.features + 32) + 36 * s.hidden * s.layers
     table = s.features * s.levels * min(2 ** s.log2_table, (s.finest_res + 1) ** dim)
     mlp = (dim + s.levels * s.features + s.hidden * (s.layers + 1)) * s.hidden
@@ -846,7 +807,6 @@ def out_of_memory(s: Settings, device, dim=3):
 
 # ----------------------------------------------------------------------------
 # Meshing: the field on a grid, in chunks, then marching cubes.
-
 @torch.no_grad()
 def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
     """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z], for marching cubes,
@@ -911,9 +871,7 @@ def extract_mesh(values, cloud: PointCloud):
     return trimesh.Trimesh(verts, faces, process=False)
 
 # ----------------------------------------------------------------------------
-# Metrics: the predicted mesh against the ground truth, both scaled so that the
-# ground truth's bounding-box diagonal is 1. The geometry is libigl's.
-
+# Metrics: the predicted mesh against the ground truth, scaled to a ground-truth diagonal of 1 (libigl).
 def mesh_metrics(pred, gt, samples=100_000, seed=0):
     """How close pred is to gt (meshes in the same coordinates), in gt's bounding-box diagonals:
     `chamfer`, the mean of the two mean distances from samples of one surface to the other,
@@ -933,8 +891,7 @@ def mesh_metrics(pred, gt, samples=100_000, seed=0):
 def surface_distances(a, b, samples, seed):
     """Distances from `samples` uniform random points on a's surface to b's nearest triangle (libigl)."""
     import igl
-    import trimesh
-    points, _ = trimesh.sample.sample_surface(a, samples, seed=seed)
+    points = a.sample(samples, seed=seed)
     squared, _, _ = igl.point_mesh_squared_distance(points, b.vertices, b.faces.astype(np.int64))
     return np.sqrt(squared)
 
@@ -960,9 +917,7 @@ def components(mesh):
     return len(trimesh.graph.connected_components(mesh.edges, min_len=1))  # lone vertices: none
 
 # ----------------------------------------------------------------------------
-# Pictures: loss curves, slices of the field, shaded previews of meshes. Each
-# function saves one PNG to the path it is given.
-
+# Pictures: loss curves, slices of the field, shaded previews of meshes; each saves one PNG to a path.
 def pyplot():
     import matplotlib
     matplotlib.use("Agg")  # headless: no display needed
@@ -975,34 +930,30 @@ def plot_losses(rows, path):
     plt = pyplot()
     column = lambda key: np.array([float(row[key]) for row in rows])
     step = column("step")
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=100, layout="tight")
     for term in [k for k in LOSS_TERMS if k in rows[0]]:
         ax.plot(step, column(term), lw=0.8, label=term)
     ax.plot(step, column("total"), color="black", lw=1.4, label="total")
     ax.set(yscale="log", xlabel="step", ylabel="weighted loss", title="training losses")
-    ax.grid(True, which="major", alpha=0.3)
+    ax.grid(True, alpha=0.3)
     alpha_ax = ax.twinx()
     alpha_ax.plot(step, column("alpha"), color="tab:gray", ls="--", lw=1.2, label="SP alpha")
     alpha_ax.set(ylabel="SP alpha (fraction of the diagonal)", ylim=(0, None))
     alpha_ax.legend(handles=ax.lines + alpha_ax.lines, fontsize=8, loc="upper right")  # both axes' lines
-    fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
 def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
-    """The field on a plane, values[i, j] = f(u_i, v_j) on a square grid of [-1, 1]^2: the zero
-    set in black, iso-lines every 0.05 in grey (dashed inside). For a distance they are evenly
-    spaced; a black line away from the surface is a spurious zero set."""
+    """The field on a plane (as sdf_image), its zero set in black, iso-lines every 0.05 in grey (dashed
+    inside). For a distance they are evenly spaced; a black line off the surface is a spurious zero set."""
     plt = pyplot()
-    u, v = np.linspace(-1, 1, values.shape[0]), np.linspace(-1, 1, values.shape[1])
-    fig, ax = plt.subplots(figsize=(5.2, 4.4), dpi=100)
+    fig, ax = plt.subplots(figsize=(5.2, 4.4), dpi=100, layout="tight")
     image, ticks = sdf_image(ax, values)
-    ax.contour(u, v, values.T, levels=iso_levels(values), colors="0.35", linewidths=0.4)
+    ax.contour(values.T, levels=iso_levels(values), extent=(-1, 1, -1, 1), colors="0.35", linewidths=0.4)
     if values.min() < 0 < values.max():
-        ax.contour(u, v, values.T, levels=[0], colors="black", linewidths=1.6)
+        ax.contour(values.T, levels=[0], extent=(-1, 1, -1, 1), colors="black", linewidths=1.6)
     fig.colorbar(image, ax=ax, label="f (iso-lines every 0.05)", ticks=ticks)
     ax.set(xlabel=labels[0], ylabel=labels[1], title=title)
-    fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
@@ -1044,8 +995,7 @@ def render_preview(mesh, path, title="", up="z"):
     save_with_palette(buffer, path)
 
 def save_with_palette(png, path):
-    """The PNG `png` (a path or a file object) saved at `path` with 256 colours: to the eye the
-    same picture, in under half the bytes."""
+    """The PNG `png` (a path or file) saved at `path` in 256 colours: the same to the eye, half the bytes."""
     from PIL import Image  # matplotlib's own dependency
     image = Image.open(png).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
     image.save(path, "PNG", optimize=True)
@@ -1083,8 +1033,7 @@ def render_views(mesh, views, size=320, supersample=2, up="z"):
     return list(rgb.reshape(len(views), size, supersample, size, supersample, 3).mean((2, 4)))
 
 def camera(elevation, azimuth):
-    """Rows: the screen's right and up directions and the direction to the viewer, for a camera
-    placed like matplotlib's view_init (degrees, z up)."""
+    """Rows: screen right, screen up, to the viewer, for view_init's (elevation, azimuth) in degrees, z up."""
     el, az = np.radians(elevation), np.radians(azimuth)
     to_viewer = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     right = np.array([-np.sin(az), np.cos(az), 0.0])
@@ -1093,7 +1042,7 @@ def camera(elevation, azimuth):
 def plot_compare(meshes, logs, path, up="z"):
     """Side-by-side runs: a preview of each one's mesh and, below, their total losses."""
     plt, names = pyplot(), list(meshes)
-    fig = plt.figure(figsize=(max(2.6 * len(names), 6), 5.6), dpi=100)
+    fig = plt.figure(figsize=(max(2.6 * len(names), 6), 5.6), dpi=100, layout="tight")
     grid = fig.add_gridspec(2, len(names), height_ratios=(1, 0.9))
     loss_ax = fig.add_subplot(grid[1, :])
     for i, name in enumerate(names):
@@ -1108,7 +1057,6 @@ def plot_compare(meshes, logs, path, up="z"):
     loss_ax.set(yscale="log", xlabel="step", ylabel="total loss")
     loss_ax.grid(True, alpha=0.3)
     loss_ax.legend(fontsize=8)
-    fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
@@ -1124,13 +1072,12 @@ def compare_table(results):
 
 # ----------------------------------------------------------------------------
 # Outputs, written whole or not at all.
-
 def write_atomic(path, write):
     """Call write(tmp) for a new temporary file beside `path` (not an existing file or a link),
     then rename it over `path`: a crash leaves no half-written output."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.{os.urandom(4).hex()}.tmp{path.suffix}")  # suffix: the format
-    os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))  # a new file of ours
+    tmp.touch(exist_ok=False)  # a new file of ours
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -1193,7 +1140,6 @@ OUTPUT_FILES = ("mesh.ply", "losses.csv", "settings.json", "model.pt", "losses.p
 
 # ----------------------------------------------------------------------------
 # Command line: one option per Settings field, plus the input and the output folder.
-
 class ArgumentParser(argparse.ArgumentParser):
     def error(self, message):  # one line, no usage block: the bad-input contract
         raise UserError(message)
@@ -1219,13 +1165,10 @@ def make_parser():
         # a knob that a preset fills in (default None) names each preset's value in its help
         shown = f"{default:.4g}" if type(default) is float else default
         help_text = meta["help"].replace("%", "%%") + ("" if default is None else f" (default: {shown})")
-        if setting.type is bool:
-            parser.add_argument(option, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS,
-                                help=help_text)
-            continue
         kind = str if meta["choices"] else float if default is None else setting.type
-        parser.add_argument(option, type=kind, choices=meta["choices"], default=argparse.SUPPRESS,
-                            metavar=None if meta["choices"] else kind.__name__.upper(), help=help_text)
+        how = dict(action=argparse.BooleanOptionalAction) if kind is bool else dict(  # --x and --no-x
+            type=kind, choices=meta["choices"], metavar=None if meta["choices"] else kind.__name__.upper())
+        parser.add_argument(option, default=argparse.SUPPRESS, help=help_text, **how)
     return parser
 
 def parse_args(argv):
@@ -1235,8 +1178,7 @@ def parse_args(argv):
     input_path, out, gt, preset, runs = (args.pop(k) for k in ("input", "out", "gt", "preset", "compare"))
     if runs is not None and not runs:
         raise UserError("--compare: expected a comma-separated list of runs, got none")
-    knob_of = {name: knob_name for knob_name in ("noise", "loss")
-               for name in Settings.__dataclass_fields__[knob_name].metadata["choices"]}
+    knob_of = {**dict.fromkeys(SCHEDULE_PRESETS, "noise"), **dict.fromkeys(LOSS_PRESETS, "loss")}
     paper = PAPER_PRESET if preset == "paper" else {}
     variants, seen = {}, []
     for run_name in runs or ["run"]:
@@ -1320,10 +1262,6 @@ def main(argv=None):
         device = pick_device(s.device)
         t0 = time.perf_counter()
         cloud = load_input(input_path, s)
-        for variant in variants.values():
-            if variant.w_normal > 0 and cloud.normals is None:
-                raise UserError(f"{input_path}: has no normals (3 columns), but the normal loss needs them "
-                                f"(--w-normal {variant.w_normal:g}): use --loss hotspot, or --w-normal 0")
         print(f"read {len(cloud.points)} points{' with normals' if cloud.normals is not None else ''}"
               f" from {input_path} in {time.perf_counter() - t0:.1f} s")
         beside = Path(input_path).with_name(Path(input_path).stem + "_gt.ply")  # as in shapes/
@@ -1335,6 +1273,9 @@ def main(argv=None):
             cloud.gt_mesh = read_mesh(Path(gt))
             print(f"ground truth: {gt}")
         for variant in variants.values():
+            if variant.w_normal > 0 and cloud.normals is None:
+                raise UserError(f"{input_path}: has no normals (3 columns), but the normal loss needs them "
+                                f"(--w-normal {variant.w_normal:g}): use --loss hotspot, or --w-normal 0")
             check_memory(variant, device, cloud.points.shape[1])
         single = list(variants) == ["run"]
         names = OUTPUT_FILES if single else [f"{v}/{file}" for v in variants for file in OUTPUT_FILES]
@@ -1346,9 +1287,8 @@ def main(argv=None):
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
-    except (MemoryError, RuntimeError) as e:  # a failed allocation: RuntimeError on the CPU
-        if not (isinstance(e, (MemoryError, torch.OutOfMemoryError)) or "can't allocate memory" in str(e)
-                or "out of memory" in str(e)):
+    except (MemoryError, RuntimeError) as e:  # torch's failed allocations are RuntimeErrors
+        if not (isinstance(e, MemoryError) or "can't allocate memory" in str(e) or "out of memory" in str(e)):
             raise
         print(f"error: {out_of_memory(s, device)}", file=sys.stderr)
         sys.exit(2)
