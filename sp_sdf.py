@@ -79,7 +79,7 @@ class Settings:
                                    "1 - grad f . n, the report's formula", choices=("cos", "dot"))
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, else 3]", gt=0)
-    # HotSpot's schedules (ramp): a small lambda clears far false surfaces, a growing one sharpens f (15)
+    # HotSpot's schedules (ramp): a small lambda clears far false surfaces; growing, it tends to the SDF (15)
     eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [hotspot 10, else 1]", gt=0)
     eikonal_hold: float | None = knob(None, "... held for this share [hotspot 0.2, else 1]", ge=0, le=1)
     heat_ramp: float | None = knob(None, "heat weight at the end / at first [siren 1, else 0.1]", gt=0)
@@ -144,7 +144,7 @@ class Settings:
             raise ValueError(f"--finest-res must be >= --base-res ({self.base_res}), got {self.finest_res}")
 
 # The report's weights for (6); for (10) HotSpot's, with heat 40 (its 20 weighs two estimates of (9)),
-# eikonal 3, no SP (tutorial, 8.5). The default is (6) with (9) for (5): (5) cannot move a false surface
+# eikonal 3 and no SP (tutorial, 7). The default is (6) with (9) for (5): (5) cannot move a false surface
 # (it pushes f from 0 on both sides), (9) can. The table's rate: 1e-3 for (6), 3e-3 for (10) (tutorial, 6).
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
                   noise="exp", lr_table=1e-3)
@@ -165,7 +165,7 @@ SCHEDULE_PRESETS = {
     "constant": dict(alpha=0.02, sp_frac=1 / 3),
     "sine": dict(alpha=0.4, sp_frac=0.5),
 }
-# The official code's GPU setup, and its SP: alpha 0.02 of the [0, 1] cube (2.1 % of the diagonal) for 1/4
+# The official code's GPU setup; its SP: alpha 0.02 of its [0, 1] cube (2.1 % of the diagonal), first quarter
 PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
                     log2_table=19, weight_norm=True, noise="constant", alpha=0.021, sp_frac=0.25)
 
@@ -279,7 +279,8 @@ def read_mesh(path):
 def sample_mesh(mesh, n, seed, drop_inner=True):
     """n points uniformly on the surface with their faces' outward normals; with drop_inner, less
     those with the solid on both sides (winding number [5] > 0.5 a hair along the normal)."""
-    points, face = mesh.sample(n, return_index=True, seed=seed)
+    import trimesh
+    points, face = trimesh.sample.sample_surface(mesh, n, seed=seed)
     normals = mesh.face_normals[face]
     if drop_inner:
         keep = ~inside(mesh, points + 1e-5 * np.linalg.norm(mesh.extents) * normals)
@@ -402,8 +403,8 @@ class SDFField(nn.Module):
         return f, grad
 
 # ----------------------------------------------------------------------------
-# The same computation, faster (Settings.fast): all levels in one gather, the points along every array's
-# last axis, the table's gradient and grad f written out; tests/test_encoding.py checks that both agree.
+# The same computation, faster (Settings.fast): all levels in one gather, points along every array's last axis
+# (long rows per operation), table gradient and grad f by hand; tests/test_encoding.py checks that both agree.
 class FastHashEncoding(HashEncoding):
     """HashEncoding for all levels at once, and on request the features' derivatives d features / dx.
     Arrays are laid out (..., level, ..., point); a cell's 2^dim corners c are numbered c_0 slowest."""
@@ -871,7 +872,7 @@ def extract_mesh(values, cloud: PointCloud):
     return trimesh.Trimesh(verts, faces, process=False)
 
 # ----------------------------------------------------------------------------
-# Metrics: the predicted mesh against the ground truth, scaled to a ground-truth diagonal of 1 (libigl).
+# Metrics: the predicted mesh against the ground truth, in ground-truth diagonals; the geometry is libigl's.
 def mesh_metrics(pred, gt, samples=100_000, seed=0):
     """How close pred is to gt (meshes in the same coordinates), in gt's bounding-box diagonals:
     `chamfer`, the mean of the two mean distances from samples of one surface to the other,
@@ -891,7 +892,8 @@ def mesh_metrics(pred, gt, samples=100_000, seed=0):
 def surface_distances(a, b, samples, seed):
     """Distances from `samples` uniform random points on a's surface to b's nearest triangle (libigl)."""
     import igl
-    points = a.sample(samples, seed=seed)
+    import trimesh
+    points, _ = trimesh.sample.sample_surface(a, samples, seed=seed)
     squared, _, _ = igl.point_mesh_squared_distance(points, b.vertices, b.faces.astype(np.int64))
     return np.sqrt(squared)
 
@@ -1033,7 +1035,7 @@ def render_views(mesh, views, size=320, supersample=2, up="z"):
     return list(rgb.reshape(len(views), size, supersample, size, supersample, 3).mean((2, 4)))
 
 def camera(elevation, azimuth):
-    """Rows: screen right, screen up, to the viewer, for view_init's (elevation, azimuth) in degrees, z up."""
+    """Rows: screen right, screen up, to the viewer, as matplotlib's view_init(elevation, azimuth), z up."""
     el, az = np.radians(elevation), np.radians(azimuth)
     to_viewer = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     right = np.array([-np.sin(az), np.cos(az), 0.0])
@@ -1073,8 +1075,7 @@ def compare_table(results):
 # ----------------------------------------------------------------------------
 # Outputs, written whole or not at all.
 def write_atomic(path, write):
-    """Call write(tmp) for a new temporary file beside `path` (not an existing file or a link),
-    then rename it over `path`: a crash leaves no half-written output."""
+    """Call write(tmp) on a new file beside `path`, then rename it over `path`: no half-written output."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.{os.urandom(4).hex()}.tmp{path.suffix}")  # suffix: the format
     tmp.touch(exist_ok=False)  # a new file of ours
@@ -1153,10 +1154,9 @@ def make_parser():
     parser.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input (default: "
                                      "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
     parser.add_argument("--compare", type=lambda text: [v.strip() for v in text.split(",") if v.strip()],
-                        metavar="RUN,RUN",
-                        help="runs with the same seed and data, each an SP schedule (none, exp, constant, "
-                             "sine), a loss (siren-heat, siren, hotspot) or both (siren+none); "
-                             "writes compare.md and compare.png")
+                        metavar="RUN,RUN", help="runs with the same seed and data, each an SP schedule "
+                             "(none, exp, constant, sine), a loss (siren-heat, siren, hotspot) or both "
+                             "(siren+none); writes compare.md and compare.png")
     parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
                         help="cpu: the defaults below; paper: the official code's GPU size, "
                              + json.dumps(PAPER_PRESET) + " (default: cpu)")
@@ -1166,7 +1166,7 @@ def make_parser():
         shown = f"{default:.4g}" if type(default) is float else default
         help_text = meta["help"].replace("%", "%%") + ("" if default is None else f" (default: {shown})")
         kind = str if meta["choices"] else float if default is None else setting.type
-        how = dict(action=argparse.BooleanOptionalAction) if kind is bool else dict(  # --x and --no-x
+        how = dict(action=argparse.BooleanOptionalAction) if kind is bool else dict(  # bool: --x and --no-x
             type=kind, choices=meta["choices"], metavar=None if meta["choices"] else kind.__name__.upper())
         parser.add_argument(option, default=argparse.SUPPRESS, help=help_text, **how)
     return parser
@@ -1262,6 +1262,9 @@ def main(argv=None):
         device = pick_device(s.device)
         t0 = time.perf_counter()
         cloud = load_input(input_path, s)
+        if cloud.normals is None and (w_normal := max(v.w_normal for v in variants.values())) > 0:
+            raise UserError(f"{input_path}: has no normals (3 columns), but the normal loss needs them "
+                            f"(--w-normal {w_normal:g}): use --loss hotspot, or --w-normal 0")
         print(f"read {len(cloud.points)} points{' with normals' if cloud.normals is not None else ''}"
               f" from {input_path} in {time.perf_counter() - t0:.1f} s")
         beside = Path(input_path).with_name(Path(input_path).stem + "_gt.ply")  # as in shapes/
@@ -1273,9 +1276,6 @@ def main(argv=None):
             cloud.gt_mesh = read_mesh(Path(gt))
             print(f"ground truth: {gt}")
         for variant in variants.values():
-            if variant.w_normal > 0 and cloud.normals is None:
-                raise UserError(f"{input_path}: has no normals (3 columns), but the normal loss needs them "
-                                f"(--w-normal {variant.w_normal:g}): use --loss hotspot, or --w-normal 0")
             check_memory(variant, device, cloud.points.shape[1])
         single = list(variants) == ["run"]
         names = OUTPUT_FILES if single else [f"{v}/{file}" for v in variants for file in OUTPUT_FILES]
@@ -1287,7 +1287,7 @@ def main(argv=None):
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
-    except (MemoryError, RuntimeError) as e:  # torch's failed allocations are RuntimeErrors
+    except (MemoryError, RuntimeError) as e:  # torch's failed allocations: RuntimeErrors "...out of memory"
         if not (isinstance(e, MemoryError) or "can't allocate memory" in str(e) or "out of memory" in str(e)):
             raise
         print(f"error: {out_of_memory(s, device)}", file=sys.stderr)
