@@ -178,7 +178,7 @@ def check_knob(f, value):
         raise ValueError(f"{opt} must be a finite number, got {value}")
     for key, sign, holds in (("ge", ">=", operator.ge), ("gt", ">", operator.gt), ("le", "<=", operator.le)):
         if m[key] is not None and not holds(value, m[key]):
-            raise ValueError(f"{opt} must be {sign} {m[key]:g}, got {value:g}")
+            raise ValueError(f"{opt} must be {sign} {m[key]:.12g}, got {value:.12g}")
 
 # ----------------------------------------------------------------------------
 # Data: an oriented point cloud, normalised to the box of diagonal 1.9 at the origin.

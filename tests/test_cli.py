@@ -62,6 +62,7 @@ BAD_OPTIONS = {
     "all weights zero": (["--w-surface", "0", "--w-normal", "0", "--w-eikonal", "0",
                           "--w-offsurface", "0", "--w-heat", "0"], ["weight"]),
     "negative seed": (["--seed", "-1"], ["--seed", ">= 0"]),
+    "seed past 32 bits": (["--seed", "4294967296"], ["--seed", "<= 4294967295, got 4294967296"]),
     "skip 1": (["--skip", "1"], ["--skip"]),
     "resolution too large": (["--resolution", "5000"], ["--resolution", "<= 1024"]),
     "missing gt": (["--gt", "/nonexistent/gt.ply"], ["--gt", "no such file"]),
