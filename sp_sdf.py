@@ -1148,14 +1148,14 @@ class ArgumentParser(argparse.ArgumentParser):
 def make_parser():
     parser = ArgumentParser(description="Fit a neural SDF to a point cloud (see the docstring).")
     parser.add_argument("input", nargs="?", default=str(DEFAULT_INPUT),
-                        help=".xyz point cloud (x y z [nx ny nz]) or mesh (.obj .ply .off .stl) "
+                        help=f".xyz point cloud (x y z [nx ny nz]) or mesh ({' '.join(MESH_SUFFIXES)}) "
                              "(default: shapes/creature.xyz)")
     parser.add_argument("--out", help="output folder (default: out/<input name>/)")
     parser.add_argument("--gt", help="ground-truth mesh for the metrics of an .xyz input (default: "
                                      "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
     parser.add_argument("--compare", type=lambda text: [v.strip() for v in text.split(",") if v.strip()],
                         metavar="RUN,RUN", help="runs with the same seed and data, each an SP schedule "
-                             "(none, exp, constant, sine), a loss (siren-heat, siren, hotspot) or both "
+                             f"({', '.join(SCHEDULE_PRESETS)}), a loss ({', '.join(LOSS_PRESETS)}) or both "
                              "(siren+none); writes compare.md and compare.png")
     parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
                         help="cpu: the defaults below; paper: the official code's GPU size, "

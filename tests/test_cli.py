@@ -5,6 +5,7 @@ import os
 import stat
 import subprocess
 import sys
+from fractions import Fraction
 from pathlib import Path
 
 import pytest
@@ -274,6 +275,27 @@ def test_a_real_full_disk(tmp_path, sphere_xyz):
                                                                  "preview.png", "settings.json", "slice.png"]
     finally:
         subprocess.run(["umount", str(disk)], check=True)
+
+
+def test_the_help_texts_quote_the_values_the_presets_fill_in():
+    """A knob that a preset fills in says each preset's value in its help, '[hotspot 350, else 3e3]':
+    parse those brackets and compare them with the Settings each loss or schedule gives."""
+    checked = 0
+    for f in dataclasses.fields(sp_sdf.Settings):
+        if f.default is not None:
+            continue
+        chooser = "noise" if f.name in ("alpha", "sp_frac") else "loss"
+        named = dict(part.strip().split(" ", 1) for part in f.metadata["help"].split("[")[1][:-1].split(","))
+        presets = sp_sdf.SCHEDULE_PRESETS if chooser == "noise" else sp_sdf.LOSS_PRESETS
+        for choice in [name for name in presets if name != "none"]:
+            quoted = named.get(choice, named.get("else"))
+            actual = getattr(sp_sdf.Settings(**{chooser: choice}), f.name)
+            if isinstance(actual, str):
+                assert quoted == actual, (f.name, choice)
+            else:
+                assert actual == pytest.approx(float(Fraction(quoted))), (f.name, choice, quoted)  # 1/3, 3e3
+            checked += 1
+    assert checked == 15 * 3 + 2 * 3  # every knob left to a preset, under every loss or schedule
 
 
 def test_the_paper_presets_noise_belongs_to_its_own_schedule():
