@@ -128,8 +128,9 @@ def boundary_points(shape, n, seed=0):
 # fewer, coarser levels and a smaller table (a curve has less detail than a scan), 1000 + 1000
 # points a step, and a circle of radius 0.5 to start from, as the shapes fill the box (from
 # sp_sdf's 0.1 their inside stays too shallow).
+# SIREN's losses (6), as in the report's experiments, and constant learning rates, as the official code
 SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=1000, iters=300, device="cpu",
-                init_radius=0.5, loss="siren")  # SIREN's losses (6), as in the report's experiments
+                init_radius=0.5, loss="siren", lr_decay=0.0)
 GRID = 256  # the exact and the learned field are compared on GRID x GRID points
 
 def fit_2d(shape, s):
@@ -236,7 +237,7 @@ LOSS_VARIANTS = {  # sp_sdf's loss presets, with terms switched off
 # The line [-2, 2], and a field four levels deep on it (sp_sdf's box [-1, 1] holds x / 2).
 LINE_X = np.linspace(-2, 2, 401)
 LINE = dict(levels=4, log2_table=10, base_res=4, finest_res=32, hidden=32, batch=256, iters=300,
-            device="cpu")
+            device="cpu", lr_decay=0.0)
 
 def zigzag(x):
     """Another solution of |f'| = 1 with f(-1) = f(1) = 0: equal to |x| - 1 for |x| >= 1/2,

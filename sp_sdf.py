@@ -64,6 +64,10 @@ class Settings:
     # the official code's 1e-4 suits its 8000 steps of 250k points
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
     lr_table: float | None = knob(None, "the hash table's Adam learning rate [hotspot 3e-3, else 1e-3]", gt=0)
+    # a constant rate leaves Adam's last steps, noise and all, in the surface as grain: let it settle
+    lr_decay: float = knob(0.4, "share of training, at the end, over which both learning rates fall along a "
+                                "half cosine to --lr-floor times their start (0: constant)", ge=0, le=1)
+    lr_floor: float = knob(0.01, "the learning rates at the last step, a fraction of their start", gt=0, le=1)
     seed: int = knob(0, "random seed: the same seed repeats a run on the same machine, to rounding",
                      ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
@@ -80,8 +84,9 @@ class Settings:
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, else 3]", gt=0)
     # HotSpot's schedules (ramp): a small lambda clears far false surfaces; growing, it tends to the SDF (15)
-    eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [hotspot 10, else 1]", gt=0)
-    eikonal_hold: float | None = knob(None, "... held for this share [hotspot 0.2, else 1]", ge=0, le=1)
+    eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [siren 1, else 10]", gt=0)
+    eikonal_hold: float | None = knob(None, "... held for this share [siren 1, hotspot 0.2, else 0.5]", ge=0,
+                                      le=1)
     heat_ramp: float | None = knob(None, "heat weight at the end / at first [siren 1, else 0.1]", gt=0)
     heat_hold: float | None = knob(None, "... held for this share [siren 1, else 0.8]", ge=0, le=1)
     lambda_ramp: float | None = knob(None, "lambda at the end / at first [siren 1, else 10]", gt=0)
@@ -145,15 +150,17 @@ class Settings:
 
 # The report's weights for (6); for (10) HotSpot's, with heat 40 (its 20 weighs two estimates of (9)),
 # eikonal 3 and no SP (tutorial, 7). The default is (6) with (9) for (5): (5) cannot move a false surface
-# (it pushes f from 0 on both sides), (9) can. The table's rate: 1e-3 for (6), 3e-3 for (10) (tutorial, 6).
-SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_ramp=1.0, eikonal_hold=1.0,
-                  noise="exp", lr_table=1e-3)
+# (it pushes f from 0 on both sides), (9) can; beside (9) the eikonal weight grows tenfold once SP is over,
+# or f stays flat (|grad f| about 0.4) by the surface. The table's rate: 1e-3 for (6), 3e-3 for (10)
+# (tutorial, 6).
+SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, noise="exp", lr_table=1e-3)
 HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
                  lambda_hold=0.2, off_gaussian=0.5)
 LOSS_PRESETS = {
-    "siren-heat": dict(**SIREN_PART, **HEAT_PART, w_offsurface=0.0),
-    "siren": dict(**SIREN_PART, w_offsurface=1e2, w_heat=0.0, heat_lambda=15.0, heat_ramp=1.0, heat_hold=1.0,
-                  lambda_ramp=1.0, lambda_hold=1.0, off_gaussian=0.0),
+    "siren-heat": dict(**SIREN_PART, **HEAT_PART, w_offsurface=0.0, eikonal_ramp=10.0, eikonal_hold=0.5),
+    "siren": dict(**SIREN_PART, eikonal_ramp=1.0, eikonal_hold=1.0, w_offsurface=1e2, w_heat=0.0,
+                  heat_lambda=15.0, heat_ramp=1.0, heat_hold=1.0, lambda_ramp=1.0, lambda_hold=1.0,
+                  off_gaussian=0.0),
     "hotspot": dict(**HEAT_PART, w_surface=350.0, w_normal=0.0, w_eikonal=3.0, eikonal_ramp=10.0,
                     eikonal_hold=0.2, w_offsurface=0.0, noise="none", lr_table=3e-3),
 }
@@ -167,7 +174,8 @@ SCHEDULE_PRESETS = {
 }
 # The official code's GPU setup; its SP: alpha 0.02 of its [0, 1] cube (2.1 % of the diagonal), first quarter
 PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
-                    log2_table=19, weight_norm=True, noise="constant", alpha=0.021, sp_frac=0.25)
+                    lr_decay=0.0, log2_table=19, weight_norm=True, noise="constant", alpha=0.021,
+                    sp_frac=0.25)
 
 def check_knob(f, value):
     """Raise ValueError naming the option if `value` is not one the knob allows."""
@@ -694,16 +702,25 @@ def train(cloud: PointCloud, s: Settings, progress=True, field=None):
     points = torch.from_numpy(cloud.points).to(device)
     normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
     opt = make_optimizer(field, s)
+    schedule = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: lr_factor(step, s))
     log, start = [], time.perf_counter()
     # disable=None: a bar on a terminal, none in a log file
     bar = tqdm(range(s.iters), disable=None if progress else True, desc="training", unit="step")
     for step in bar:
-        alpha = sp_alpha(step, s)
+        alpha, (lr_table, lr) = sp_alpha(step, s), schedule.get_last_lr()
         terms = training_step(field, opt, points, normals, s, alpha, loss_weights(step / s.iters, s))
-        log.append(dict(step=step, seconds=time.perf_counter() - start, alpha=alpha,
-                        total=sum(terms.values()), **terms))
+        schedule.step()
+        log.append(dict(step=step, seconds=time.perf_counter() - start, alpha=alpha, lr=lr,
+                        lr_table=lr_table, total=sum(terms.values()), **terms))
         bar.set_postfix(loss=f"{log[-1]['total']:.3g}", alpha=f"{alpha:.3g}", refresh=False)
     return field, log
+
+def lr_factor(step, s: Settings):
+    """Both learning rates at a step, as a fraction of their start: 1, then over the last s.lr_decay of
+    training a half cosine down to s.lr_floor at the last step."""
+    begin = (1 - s.lr_decay) * s.iters
+    t = min(max(step + 1 - begin, 0) / max(s.iters - begin, 1), 1)  # 0 until begin, 1 at the last step
+    return s.lr_floor + (1 - s.lr_floor) * (1 + math.cos(math.pi * t)) / 2
 
 def make_optimizer(field, s: Settings):
     """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still move; the table
@@ -928,15 +945,22 @@ def pyplot():
 
 def plot_losses(rows, path):
     """Every weighted loss term and the total on a log axis, and SP's alpha on a second axis, like
-    the report's Fig. 3. `rows`: the rows of losses.csv, as dicts (of numbers or strings)."""
+    the report's Fig. 3; below, the two learning rates. `rows`: the rows of losses.csv, as dicts
+    (of numbers or strings)."""
     plt = pyplot()
     column = lambda key: np.array([float(row[key]) for row in rows])
     step = column("step")
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=100, layout="tight")
+    fig, (ax, lr_ax) = plt.subplots(2, 1, figsize=(7, 5), dpi=100, layout="tight", sharex=True,
+                                    height_ratios=(3, 1))
+    lr_ax.plot(step, column("lr"), color="tab:olive", lw=1.2, label="MLP (--lr)")
+    lr_ax.plot(step, column("lr_table"), color="tab:purple", lw=1.2, ls=":", label="table (--lr-table)")
+    lr_ax.set(yscale="log", xlabel="step", ylabel="learning rate")
+    lr_ax.grid(True, alpha=0.3)
+    lr_ax.legend(fontsize=8, loc="lower left")
     for term in [k for k in LOSS_TERMS if k in rows[0]]:
         ax.plot(step, column(term), lw=0.8, label=term)
     ax.plot(step, column("total"), color="black", lw=1.4, label="total")
-    ax.set(yscale="log", xlabel="step", ylabel="weighted loss", title="training losses")
+    ax.set(yscale="log", ylabel="weighted loss", title="training losses")
     ax.grid(True, alpha=0.3)
     alpha_ax = ax.twinx()
     alpha_ax.plot(step, column("alpha"), color="tab:gray", ls="--", lw=1.2, label="SP alpha")

@@ -49,19 +49,21 @@ import playground2d  # noqa: E402
 
 # The report's experiments use SIREN's losses (6), --loss siren, and its SP: exp from alpha
 # 0.02 over the first third; our default SP (0.2 over half) is shown beside it where it differs.
+# Section 8 holds the learning rates constant, as the official code does (CONST).
 SIREN = "--loss siren"
 RSP = "--alpha 0.02 --sp-frac 0.3333"
+CONST = "--lr-decay 0"
 OUT = "--out out/tutorial/"
-ARM = f"python sp_sdf.py $DATA/armadillo.obj {SIREN}"
-COW = f"python sp_sdf.py $DATA/cow.obj {SIREN}"
-DOG = f"python sp_sdf.py $DATA/robotdog.obj {SIREN}"
-BUNNY = f"python sp_sdf.py $DATA/stanford-bunny.obj {SIREN} --input-noise 0.01"
-CREATURE = f"python sp_sdf.py shapes/creature.xyz {SIREN}"
+ARM = f"python sp_sdf.py $DATA/armadillo.obj {SIREN} {CONST}"
+COW = f"python sp_sdf.py $DATA/cow.obj {SIREN} {CONST}"
+DOG = f"python sp_sdf.py $DATA/robotdog.obj {SIREN} {CONST}"
+BUNNY = f"python sp_sdf.py $DATA/stanford-bunny.obj {SIREN} {CONST} --input-noise 0.01"
+CREATURE = f"python sp_sdf.py shapes/creature.xyz {SIREN} {CONST}"
 STRETCHED_MESH = "out/tutorial/creature-stretched.ply"  # the catstretch's stand-in:
 STRETCH = 2.0  # the creature's mesh, twice as long
-STRETCHED = f"python sp_sdf.py {STRETCHED_MESH} {SIREN}"
+STRETCHED = f"python sp_sdf.py {STRETCHED_MESH} {SIREN} {CONST}"
 CAGE = "python sp_sdf.py shapes/cage.xyz"  # the default loss
-HOT = f"{CAGE} --loss hotspot"
+HOT = f"{CAGE} --loss hotspot {CONST}"
 TORUS = f"python sp_sdf.py shapes/torus.xyz {SIREN}"
 
 EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report": [finding, ...]}
@@ -72,10 +74,11 @@ EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report"
         "our SP": f"{TORUS} {OUT}torus-default",
     }, report=[]),
     "heat": dict(title="6 the cage: the default loss", runs={
-        "SIREN + our SP": f"{CAGE} {SIREN} {OUT}cage-exp",
+        "SIREN + our SP": f"{CAGE} {SIREN} {OUT}cage-siren",
         "default (heat for off-surface) + our SP": f"{CAGE} {OUT}cage-default",
         "default, no SP": f"{CAGE} --noise none {OUT}cage-default-none",
         "default, the report's SP": f"{CAGE} {RSP} {OUT}cage-default-report",
+        "default, eikonal held at 5": f"{CAGE} --eikonal-ramp 1 {OUT}cage-default-eik5",
     }, report=[]),
     "table1": dict(title="8.1 armadillo: Table 1, Figs. 2-3", runs={
         "baseline": f"{ARM} --noise none {OUT}armadillo-none",
@@ -128,9 +131,9 @@ EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report"
         ("... also with SP", "(pictures)", "chamfer", "ReLU + SP", ">", "Softplus + SP"),
     ]),
     "genus": dict(title="8.5 the cage for the vbunny: Table 2, Fig. 8", runs={
-        "SIREN": f"{CAGE} {SIREN} --noise none {OUT}cage-none",
-        "SIREN + SP": f"{CAGE} {SIREN} {RSP} {OUT}cage-sp",
-        "SIREN + our SP": f"{CAGE} {SIREN} {OUT}cage-exp",
+        "SIREN": f"{CAGE} {SIREN} {CONST} --noise none {OUT}cage-none",
+        "SIREN + SP": f"{CAGE} {SIREN} {CONST} {RSP} {OUT}cage-sp",
+        "SIREN + our SP": f"{CAGE} {SIREN} {CONST} {OUT}cage-exp",
         "HotSpot": f"{HOT} {OUT}cage-hotspot",
         "HotSpot, 1000 steps": f"{HOT} --iters 1000 {OUT}cage-hotspot-1000",
         "HotSpot + our SP": f"{HOT} --noise exp {OUT}cage-hotspot-exp",

@@ -1,23 +1,33 @@
 """Reconstruction quality of sp_sdf.py's defaults (not a test: pytest does not collect it).
 
-    python tests/quality.py                           # shipped shapes and ../shared/data
-    python tests/quality.py --data ~/meshes           # the report's meshes from a folder
-    python tests/quality.py --only torus armadillo    # some of the inputs
-    python tests/quality.py --settings "--loss hotspot" # some of the rows
+    python tests/quality.py                             # shipped shapes and ../shared/data, seeds 0, 1, 2
+    python tests/quality.py --data ~/meshes --seeds 0   # the report's meshes from a folder, one seed
+    python tests/quality.py --only torus armadillo      # some of the inputs
+    python tests/quality.py --settings "" "--alpha 0.05"  # rows of settings: any sp_sdf.py options
 
-Fits each input with the default settings (--loss siren-heat, SP exp), with `--noise none`,
-with the report's loss (6) `--loss siren` (SP exp) and with `--loss hotspot` (whose default is
-no SP; it does not use the normals), seed 0 as `python sp_sdf.py INPUT ...` would, and prints
-one Markdown table:
-Chamfer, Hausdorff and IoU against the ground truth, the number of pieces (and the ground
-truth's), and the training time; then a short one of Chamfer (pieces), a row per input.
-The shipped shapes come with their ground truth (shapes/NAME_gt.ply); a mesh input is its
-own. The report's meshes are not shipped: inputs missing from the data folder are skipped
-with a message (README.md says where to download them).
+Fits each input with each row of settings (by default: the defaults, `--noise none`, the report's
+loss (6) `--loss siren`, and `--loss hotspot`, which does not use the normals) at each seed, as
+`python sp_sdf.py INPUT OPTIONS --seed S` would, and prints one Markdown row per run: Chamfer,
+Hausdorff and IoU against the ground truth, the volume against the ground truth's, the pieces
+(and the ground truth's), the training time. Then a short table, a row per input: each cell the
+median Chamfer over the seeds, (min-max), and the most pieces of any seed. `--jobs 2` runs two
+fits at a time, each on one thread: the same runs to rounding, in about 0.6 of the time.
+`--log FILE` appends each run's numbers to FILE as a JSON line and skips runs already there, so
+an interrupted hour resumes.
+
+The shipped shapes come with their ground truth (shapes/NAME_gt.ply); a mesh input is its own,
+and `cow, 1 % noise` is the cow's points with the report's noisy-input Gaussian (Fig. 6). The
+report's meshes are not shipped: inputs missing from the data folder are skipped with a message
+(the tutorial says where to download them).
 """
 import argparse
+import json
+import multiprocessing
+import shlex
+import statistics
 import sys
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,10 +35,10 @@ sys.path.insert(0, str(ROOT))
 import sp_sdf  # noqa: E402
 
 SHIPPED = ["torus", "creature", "cage", "knot", "comb", "bracket"]
-REPORT = {"armadillo": "armadillo.obj", "cow": "cow.obj", "robot dog": "robotdog.obj",
-          "bunny": "stanford-bunny.obj"}
-VARIANTS = {"default": {}, "--noise none": dict(noise="none"), "--loss siren": dict(loss="siren"),
-            "--loss hotspot": dict(loss="hotspot")}
+REPORT = {"armadillo": "armadillo.obj", "cow": "cow.obj", "dragon": "dragon.obj", "lucy": "lucy.obj",
+          "robot dog": "robotdog.obj", "bunny": "stanford-bunny.obj", "cow, 1 % noise": "cow.obj"}
+EXTRA = {"cow, 1 % noise": "--input-noise 0.01"}  # options of the input itself
+SETTINGS = ["", "--noise none", "--loss siren", "--loss hotspot"]  # "": the defaults
 
 
 def inputs(data):
@@ -44,15 +54,21 @@ def inputs(data):
     return found
 
 
-def fit(path, gt, changes, out):
-    """sp_sdf's whole run on one input (train, mesh, measure) into the folder `out`."""
-    s = sp_sdf.Settings(**changes)
+def fit(name, path, gt, options, seed, threads=None):
+    """sp_sdf's whole run on one input (train, mesh, measure, draw) in a scratch folder; its
+    metrics, the volume against the ground truth's and the ground truth's pieces."""
+    if threads:
+        sp_sdf.torch.set_num_threads(threads)
+    argv = [str(path), *shlex.split(options), *shlex.split(EXTRA.get(name, "")), "--seed", str(seed)]
+    s = sp_sdf.parse_args(argv)[0]["run"]
     cloud = sp_sdf.load_input(str(path), s)
     cloud.gt_mesh = sp_sdf.read_mesh(Path(gt))
-    result = sp_sdf.run(cloud, s, out, path)
+    with tempfile.TemporaryDirectory() as out:
+        result = sp_sdf.run(cloud, s, out, path)
     truth = cloud.gt_mesh.copy()
     truth.merge_vertices()  # OBJ files may repeat a vertex per face; components() needs them shared
-    return result["metrics"], sp_sdf.components(truth)
+    return dict(result["metrics"], input=name, settings=options, seed=seed,
+                volume=float(result["mesh"].volume / truth.volume), truth=sp_sdf.components(truth))
 
 
 def parse_args(argv):
@@ -60,31 +76,63 @@ def parse_args(argv):
     p.add_argument("--data", default=str(ROOT.parent / "shared" / "data"),
                    help="folder with the report's meshes (default: ../shared/data)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="only these inputs")
-    p.add_argument("--settings", nargs="+", choices=list(VARIANTS), metavar="LABEL",
-                   help="only these rows of settings: " + ", ".join(f"'{v}'" for v in VARIANTS))
+    p.add_argument("--settings", nargs="+", metavar="OPTIONS", default=SETTINGS,
+                   help="rows of settings, each a string of sp_sdf.py options ('' the defaults; default: "
+                        + ", ".join(repr(v) for v in SETTINGS) + ")")
+    p.add_argument("--seeds", type=lambda text: [int(v) for v in text.split(",")], default=[0, 1, 2],
+                   help="comma-separated seeds (default: 0,1,2)")
+    p.add_argument("--jobs", type=int, default=1, help="fits at a time, one thread each if more than 1")
+    p.add_argument("--log", help="append each run's numbers here as JSON lines; skip runs already there")
     return p.parse_args(argv)
+
+
+def label(options):
+    return options or "default"
 
 
 def main():
     args = parse_args(sys.argv[1:])
-    todo = [i for i in inputs(args.data) if not args.only or i[0] in args.only]
-    labels = [label for label in VARIANTS if not args.settings or label in args.settings]
-    rows = ["| input | settings | Chamfer | Hausdorff | IoU | pieces (truth) | train s |",
-            "|---|---|---:|---:|---:|---:|---:|"]
-    short = ["| input (pieces) | " + " | ".join(labels) + " |", "|---|" + "---:|" * len(labels)]
-    with tempfile.TemporaryDirectory() as tmp:
-        for name, path, gt in todo:
-            cells = []
-            for label in labels:
-                print(f"--- {name}, {label}", flush=True)
-                m, truth = fit(path, gt, VARIANTS[label], Path(tmp) / f"{name}-{len(rows)}")
-                rows.append(f"| {name} | {label} | {m['chamfer']:.4g} | {m['hausdorff']:.4g} | "
-                            f"{m['iou']:.4f} | {m['components']} ({truth}) | {m['train_seconds']:.0f} |")
-                cells.append(f"{m['chamfer']:.2g} ({m['components']})")
-            short.append(f"| {name} ({truth}) | " + " | ".join(cells) + " |")
+    todo = [(name, path, gt, options, seed) for name, path, gt in inputs(args.data)
+            if not args.only or name in args.only for options in args.settings for seed in args.seeds]
+    runs = [json.loads(line) for line in open(args.log)] if args.log and Path(args.log).is_file() else []
+    key = lambda r: (r["input"], r["settings"], r["seed"])
+    known = {key(r): r for r in runs}
+    todo = [t for t in todo if (t[0], t[3], t[4]) not in known]
+    with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(fit, *t, threads=1 if args.jobs > 1 else None) for t in todo]
+        for future in futures:  # in order, so that the log reads as the table
+            r = future.result()
+            known[key(r)] = r
+            print(f"--- {r['input']}, {label(r['settings'])}, seed {r['seed']}: Chamfer {r['chamfer']:.4g}, "
+                  f"{r['components']} pieces", flush=True)
+            if args.log:
+                with open(args.log, "a") as f:
+                    f.write(json.dumps(r) + "\n")
+    print_tables([r for (name, options, seed), r in known.items() if options in args.settings
+                  and seed in args.seeds and (not args.only or name in args.only)], args.settings)
+
+
+def print_tables(runs, settings):
+    rows = ["| input | settings | seed | Chamfer | Hausdorff | IoU | volume | pieces (truth) | train s |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in runs:
+        rows.append(f"| {r['input']} | {label(r['settings'])} | {r['seed']} | {r['chamfer']:.4g} | "
+                    f"{r['hausdorff']:.4g} | {r['iou']:.4f} | {r['volume']:.3f} | {r['components']} "
+                    f"({r['truth']}) | {r['train_seconds']:.0f} |")
     print("\n".join(rows))
-    print("\nChamfer (pieces):\n")
-    print("\n".join(short))
+    print("\nChamfer: median (min-max) over the seeds, most pieces:\n")
+    names = list(dict.fromkeys(r["input"] for r in runs))
+    print("| input (pieces) | " + " | ".join(label(o) for o in settings) + " |")
+    print("|---|" + "---:|" * len(settings))
+    for name in names:
+        cells = []
+        for options in settings:
+            mine = [r for r in runs if r["input"] == name and r["settings"] == options]
+            chamfer = [r["chamfer"] for r in mine]
+            cells.append(f"{statistics.median(chamfer):.2g} ({min(chamfer):.2g}-{max(chamfer):.2g}) "
+                         f"{max(r['components'] for r in mine)}" if mine else "-")
+        truth = next(r["truth"] for r in runs if r["input"] == name)
+        print(f"| {name} ({truth}) | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

@@ -187,10 +187,10 @@ def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
     assert dist.mean() < 0.01 * diagonal and np.median(dist) < 0.005 * diagonal
     # the other outputs
     rows = (out / "losses.csv").read_text().splitlines()
-    assert rows[0] == "step,seconds,alpha,total,surface,normal,eikonal,heat"  # the default loss's terms
+    assert rows[0] == "step,seconds,alpha,lr,lr_table,total,surface,normal,eikonal,heat"  # the default loss's
     assert len(rows) == 101
     last = [float(v) for v in rows[-1].split(",")]
-    assert last[3] == pytest.approx(sum(last[4:]), rel=1e-5)
+    assert last[5] == pytest.approx(sum(last[6:]), rel=1e-5)
     seconds = [float(r.split(",")[1]) for r in rows[1:]]
     assert all(a < b for a, b in zip(seconds, seconds[1:]))
     state = torch.load(out / "model.pt", weights_only=True)

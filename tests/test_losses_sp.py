@@ -1,4 +1,5 @@
 """Losses on analytic fields, and the SP schedules and noise, against hand-computed values."""
+import copy
 import dataclasses
 import math
 
@@ -104,6 +105,41 @@ def test_training_follows_the_schedules(monkeypatch):
     sp_sdf.train(cloud, s, progress=False)
     assert [w["lambda"] for w in seen] == pytest.approx([official_schedule(k / 10, [3, 0.2, 3, 30]) for k in range(10)])
     assert seen[9]["heat"] == pytest.approx(official_schedule(0.9, [40, 0.8, 40, 4]))
+
+
+def test_learning_rates_follow_a_half_cosine_over_the_last_share():
+    """iters 8, decay over the last half to 0.1: steps 4-7 at t = 1/4, 1/2, 3/4, 1 of the half
+    cosine, 0.1 + 0.9 (1 + cos(pi t)) / 2, written out by hand; both rates alike."""
+    s = sp_sdf.Settings(iters=8, lr_decay=0.5, lr_floor=0.1, lr=2e-3, lr_table=4e-3, levels=2,
+                        log2_table=8, hidden=8, batch=64, device="cpu")
+    cloud = sp_sdf.PointCloud(points=torch.rand(50, 3).numpy() - 0.5,
+                              normals=torch.nn.functional.normalize(torch.randn(50, 3), dim=1).numpy(),
+                              center=0, scale=1)
+    log = sp_sdf.train(cloud, s, progress=False)[1]
+    half_cosine = [0.1 + 0.9 * (1 + c) / 2 for c in (math.sqrt(0.5), 0.0, -math.sqrt(0.5), -1.0)]
+    assert [r["lr"] for r in log] == pytest.approx([2e-3 * f for f in [1, 1, 1, 1, *half_cosine]])
+    assert [r["lr_table"] for r in log] == pytest.approx([4e-3 * f for f in [1, 1, 1, 1, *half_cosine]])
+    assert [sp_sdf.lr_factor(k, dataclasses.replace(s, lr_decay=0.0)) for k in range(8)] == [1.0] * 8
+
+
+@pytest.mark.parametrize("fast", [True, False])
+@pytest.mark.parametrize("lr_decay, factor", [(0.0, 1.0), (1.0, 0.25)])
+def test_adam_steps_at_the_scheduled_rate(lr_decay, factor, fast):
+    """Adam's first step moves every parameter with a gradient by lr * sign(gradient): with one step
+    that is the last of the decay, by lr_floor times each group's rate; on both paths."""
+    s = sp_sdf.Settings(iters=1, lr_decay=lr_decay, lr_floor=0.25, lr=2e-3, lr_table=5e-3, levels=2,
+                        log2_table=8, hidden=8, batch=64, device="cpu", noise="none", fast=fast)
+    cloud = sp_sdf.PointCloud(points=torch.rand(50, 3).numpy() - 0.5,
+                              normals=torch.nn.functional.normalize(torch.randn(50, 3), dim=1).numpy(),
+                              center=0, scale=1)
+    before = sp_sdf.make_field(s)
+    with torch.no_grad():  # the encoding's input weights start at 0, which would leave the table still
+        before.hidden[0].weight.normal_()
+    field = sp_sdf.train(cloud, s, progress=False, field=copy.deepcopy(before))[0]
+    for name, p in field.named_parameters():
+        moved = (p - dict(before.named_parameters())[name]).abs()
+        rate = s.lr_table if name.startswith("encoding.") else s.lr
+        assert moved.max().item() == pytest.approx(factor * rate, rel=1e-3), name
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -297,13 +333,17 @@ def test_a_chunked_step_is_the_whole_batch_step(loss, alpha):
 
 def test_the_default_loss_is_sirens_with_the_heat_term_for_the_offsurface_term():
     """siren-heat: (6)'s surface, normal and eikonal terms as --loss siren has them, and in
-    place of (5) the heat term (9) with HotSpot's lambda, schedules and sampling."""
+    place of (5) the heat term (9) with HotSpot's lambda, schedules and sampling; its eikonal
+    weight, 5 while SP lasts (the first half), then grows linearly to 50 at the end."""
     default, siren, hotspot = (sp_sdf.Settings(loss=name) for name in ("siren-heat", "siren", "hotspot"))
     assert sp_sdf.Settings().loss == "siren-heat"
-    own = ("w_surface", "w_normal", "w_eikonal", "eikonal_ramp", "eikonal_hold", "noise", "alpha")
+    own = ("w_surface", "w_normal", "w_eikonal", "noise", "alpha")
     heat = ("w_heat", "heat_lambda", "heat_ramp", "heat_hold", "lambda_ramp", "lambda_hold", "off_gaussian")
     assert [getattr(default, k) for k in own] == [getattr(siren, k) for k in own]
     assert [getattr(default, k) for k in heat] == [getattr(hotspot, k) for k in heat]
+    eikonal = [sp_sdf.loss_weights(t, default)["eikonal"] for t in (0.0, 0.5, 0.75, 1.0)]
+    assert eikonal == pytest.approx([5, 5, 27.5, 50]) and default.sp_frac == 0.5
+    assert {sp_sdf.loss_weights(t, siren)["eikonal"] for t in (0.0, 0.5, 1.0)} == {5.0}
     x = torch.randn(8, 3)
     terms = sp_sdf.loss_terms(default, x[:, 0], x, torch.nn.functional.normalize(x[:4], dim=1), 4)
     assert set(terms) == {"surface", "normal", "eikonal", "heat"}

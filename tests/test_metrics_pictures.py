@@ -183,7 +183,9 @@ def fake_log(steps=300, as_strings=False):
         alpha = 0.02 * 0.01 ** (step / 100) if step < 100 else 0.0
         terms = dict(surface=100 * np.exp(-step / 30) + 0.1, normal=3 * np.exp(-step / 100) + 0.2,
                      eikonal=0.5 + 0.1 * np.sin(step), offsurface=np.exp(-step / 50) + 0.01)
-        row = dict(step=step, seconds=0.1 * step, alpha=alpha, total=sum(terms.values()), **terms)
+        lr = 1e-3 * (0.01 + 0.99 * (1 + np.cos(np.pi * max(step - 180, 0) / 120)) / 2)
+        row = dict(step=step, seconds=0.1 * step, alpha=alpha, lr=lr, lr_table=lr, total=sum(terms.values()),
+                   **terms)
         rows.append({k: str(v) for k, v in row.items()} if as_strings else row)
     return rows
 
@@ -191,17 +193,24 @@ def fake_log(steps=300, as_strings=False):
 @pytest.mark.parametrize("as_strings", [False, True])  # as returned by train, as read from csv
 def test_plot_losses(tmp_path, as_strings):
     """The surface term, drawn in matplotlib's first colour, falls from 100 to 0.1 over the
-    first half: its curve must be high on the left of the plot and low in the middle."""
+    first half: its curve must be high on the left of the plot and low in the middle. The MLP's
+    learning rate, olive in the panel below, falls to 1 % over the last 40 %."""
     path = tmp_path / "losses.png"
     sp_sdf.plot_losses(fake_log(as_strings=as_strings), path)
-    image = read_png(path, 700, 400)
+    image = read_png(path, 700, 500)
+    olive = np.abs(image[..., :3] - np.array([0xBC, 0xBD, 0x22]) / 255).max(2) < 0.1  # tab:olive
+    rows, columns = np.nonzero(olive)
+    width = image.shape[1]  # steps 0-300 span about 0.14-0.84 of it; the legend is at the lower left
+    early, late = [rows[(columns > a * width) & (columns < b * width)] for a, b in ((0.32, 0.5), (0.74, 0.82))]
+    assert len(early) and len(late) and np.median(early) > 0.7 * image.shape[0]  # in the lower panel
+    assert np.median(early) < np.median(late) - 0.05 * image.shape[0]
     assert path.stat().st_size < 200_000
     blue = np.abs(image[..., :3] - np.array([0x1F, 0x77, 0xB4]) / 255).max(2) < 0.1  # colour C0
     rows, columns = np.nonzero(blue)
     width = image.shape[1]
     left = rows[(columns > 0.1 * width) & (columns < 0.2 * width)]
     middle = rows[(columns > 0.4 * width) & (columns < 0.55 * width)]  # the legend is at the right
-    assert len(left) and len(middle) and np.median(left) < np.median(middle) - 0.3 * image.shape[0]
+    assert len(left) and len(middle) and np.median(left) < np.median(middle) - 0.2 * image.shape[0]
 
 
 def test_plot_slice_puts_the_first_index_horizontal(tmp_path):

@@ -227,14 +227,15 @@ def test_make_figures_quick_runs_every_experiment(tmp_path):
     assert {"playground-losses", "playground-sp"} <= set(shown)
 
 
-@pytest.mark.parametrize("needs", ["make_field(sp_sdf.Settings())", "model.pt"])
-def test_the_tutorial_quotes_what_its_snippets_print(needs, capsys, monkeypatch):
-    """Each number a snippet prints is in the tutorial's text (the trained fields' snippet
-    needs today's runs of the defaults experiment in out/tutorial/, made by make_figures.py)."""
+@pytest.mark.parametrize("needs, experiment", [("make_field(sp_sdf.Settings())", None),
+                                                ("torus-default", "defaults"), ("cage-default-eik5", "heat")])
+def test_the_tutorial_quotes_what_its_snippets_print(needs, experiment, capsys, monkeypatch):
+    """Each number a snippet prints is in the tutorial's text (a trained fields' snippet needs
+    today's runs of its experiment in out/tutorial/, made by make_figures.py)."""
     snippet = next(s for s in code_blocks("tutorial.md", "python") if needs in s)
-    torus_runs = make_figures.EXPERIMENTS["defaults"]["runs"].values()
-    if needs == "model.pt" and not all(make_figures.is_current(c, place()) for c in torus_runs):
-        pytest.skip("today's torus runs are not in out/tutorial/")
+    runs = make_figures.EXPERIMENTS[experiment]["runs"].values() if experiment else []
+    if not all(make_figures.is_current(c, place()) for c in runs):
+        pytest.skip(f"today's runs of {experiment} are not in out/tutorial/")
     monkeypatch.chdir(ROOT)
     exec(snippet, {})
     printed = capsys.readouterr().out.split()[1::2]
