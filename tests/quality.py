@@ -30,6 +30,8 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import sp_sdf  # noqa: E402
@@ -86,6 +88,11 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
+def number(x):
+    """Three significant digits, without an exponent: 0.0000623."""
+    return np.format_float_positional(x, precision=3, fractional=False, trim="-")
+
+
 def label(options):
     return options or "default"
 
@@ -120,7 +127,7 @@ def print_tables(runs, settings):
                     f"{r['hausdorff']:.4g} | {r['iou']:.4f} | {r['volume']:.3f} | {r['components']} "
                     f"({r['truth']}) | {r['train_seconds']:.0f} |")
     print("\n".join(rows))
-    print("\nChamfer: median (min-max) over the seeds, most pieces:\n")
+    print("\nChamfer: median (min-max) over the seeds, and the most pieces:\n")
     names = list(dict.fromkeys(r["input"] for r in runs))
     print("| input (pieces) | " + " | ".join(label(o) for o in settings) + " |")
     print("|---|" + "---:|" * len(settings))
@@ -128,9 +135,12 @@ def print_tables(runs, settings):
         cells = []
         for options in settings:
             mine = [r for r in runs if r["input"] == name and r["settings"] == options]
-            chamfer = [r["chamfer"] for r in mine]
-            cells.append(f"{statistics.median(chamfer):.2g} ({min(chamfer):.2g}-{max(chamfer):.2g}) "
-                         f"{max(r['components'] for r in mine)}" if mine else "-")
+            if not mine:
+                cells.append("-")
+                continue
+            chamfer = sorted(r["chamfer"] for r in mine)
+            median, spread = number(statistics.median(chamfer)), f"{number(chamfer[0])}-{number(chamfer[-1])}"
+            cells.append(f"{median} ({spread}), {max(r['components'] for r in mine)}")
         truth = next(r["truth"] for r in runs if r["input"] == name)
         print(f"| {name} ({truth}) | " + " | ".join(cells) + " |")
 

@@ -156,8 +156,8 @@ def test_every_settings_knob_is_an_option():
     variants, inp, out, gt = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--iters", "7",
                                                 "--no-smoothstep"])
     s = variants["run"]
-    assert ((s.hidden, s.layers, s.skip, s.batch, s.iters, s.lr, s.log2_table)
-            == (256, 6, 4, 250_000, 7, 1e-4, 19))
+    assert ((s.hidden, s.layers, s.skip, s.batch, s.iters, s.lr, s.log2_table, s.lr_decay)
+            == (256, 6, 4, 250_000, 7, 1e-4, 19, 0.0))  # the official code holds its rate
     assert out.endswith("x") and inp == "x.xyz" and gt is None
 
 
