@@ -151,7 +151,7 @@ class Settings:
 # The report's weights for (6); for (10) HotSpot's, with heat 40 (its 20 weighs two estimates of (9)),
 # eikonal 3 and no SP (tutorial, 7). The default is (6) with (9) for (5): (5) cannot move a false surface
 # (it pushes f from 0 on both sides), (9) can; beside (9) the eikonal weight grows tenfold once SP is over,
-# or f stays flat (|grad f| about 0.4) by the surface. The table's rate: 1e-3 for (6), 3e-3 for (10)
+# or f stays flat (|grad f| 0.5 to 0.6) by the surface. The table's rate: 1e-3 for (6), 3e-3 for (10)
 # (tutorial, 6).
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, noise="exp", lr_table=1e-3)
 HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,

@@ -11,7 +11,7 @@ loss (6) `--loss siren`, and `--loss hotspot`, which does not use the normals) a
 Hausdorff and IoU against the ground truth, the volume against the ground truth's, the pieces
 (and the ground truth's), the training time. Then a short table, a row per input: each cell the
 median Chamfer over the seeds, (min-max), and the most pieces of any seed. `--jobs 2` runs two
-fits at a time, each on one thread: the same runs to rounding, in about 0.6 of the time.
+fits at a time, each on one thread: the same runs to rounding, in about 0.8 of the time.
 `--log FILE` appends each run's numbers to FILE as a JSON line and skips runs already there, so
 an interrupted hour resumes.
 
@@ -99,24 +99,21 @@ def label(options):
 
 def main():
     args = parse_args(sys.argv[1:])
-    todo = [(name, path, gt, options, seed) for name, path, gt in inputs(args.data)
-            if not args.only or name in args.only for options in args.settings for seed in args.seeds]
+    wanted = {(name, options, seed): (name, path, gt, options, seed) for name, path, gt in inputs(args.data)
+              if not args.only or name in args.only for options in args.settings for seed in args.seeds}
     runs = [json.loads(line) for line in open(args.log)] if args.log and Path(args.log).is_file() else []
-    key = lambda r: (r["input"], r["settings"], r["seed"])
-    known = {key(r): r for r in runs}
-    todo = [t for t in todo if (t[0], t[3], t[4]) not in known]
+    known = {(r["input"], r["settings"], r["seed"]): r for r in runs}
     with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(fit, *t, threads=1 if args.jobs > 1 else None) for t in todo]
-        for future in futures:  # in order, so that the log reads as the table
-            r = future.result()
-            known[key(r)] = r
+        futures = {k: pool.submit(fit, *task, threads=1 if args.jobs > 1 else None)
+                   for k, task in wanted.items() if k not in known}
+        for k, future in futures.items():  # in order, so that the log reads as the table
+            r = known[k] = future.result()
             print(f"--- {r['input']}, {label(r['settings'])}, seed {r['seed']}: Chamfer {r['chamfer']:.4g}, "
                   f"{r['components']} pieces", flush=True)
             if args.log:
                 with open(args.log, "a") as f:
                     f.write(json.dumps(r) + "\n")
-    print_tables([r for (name, options, seed), r in known.items() if options in args.settings
-                  and seed in args.seeds and (not args.only or name in args.only)], args.settings)
+    print_tables([known[k] for k in wanted], args.settings)  # in the order asked for
 
 
 def print_tables(runs, settings):
