@@ -4,6 +4,7 @@ playground2d.py: the ideas of sp_sdf.py on a line and in the plane, in seconds o
     python playground2d.py                             # the whole tour: out/playground2d/
     python playground2d.py --experiment sp --shape comb
     python playground2d.py --list                      # the shapes
+    python playground2d.py --live                      # a window: one fit, drawn while it trains
 
 It imports the hash encoding, the field, the losses, the SP schedules and the training
 step from sp_sdf.py and adds only what 2D needs: shapes with exact signed distances, pictures
@@ -20,6 +21,10 @@ of a whole field, and metrics of every 2D fit against the exact field (metrics.m
    mean is a blurred field.
 4. encoding: what the levels of the hash grid store after fitting the star (or --shape),
    and one lookup: a point and the corners of its cell.
+
+--live instead opens a window (LiveView) with the field, |grad f| and the loss terms of one
+fit, redrawn while it trains, and the knobs as controls: a shape (or the line of part 1), the
+loss, its weights, the SP schedule, alpha, its share of training, the steps and the seed.
 """
 import argparse
 import dataclasses
@@ -30,6 +35,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
+from matplotlib.widgets import Button, RadioButtons, TextBox
 
 import sp_sdf
 
@@ -133,9 +141,12 @@ SMALL_2D = dict(levels=8, log2_table=14, base_res=8, finest_res=256, batch=1000,
                 init_radius=0.5, loss="siren", lr_decay=0.0)
 GRID = 256  # the exact and the learned field are compared on GRID x GRID points
 
+def cloud_2d(shape, seed):
+    """5000 points of the shape's boundary with their normals, already in the box."""
+    return sp_sdf.PointCloud(*boundary_points(shape, 5000, seed), np.zeros(2), 1.0)
+
 def fit_2d(shape, s):
-    cloud = sp_sdf.PointCloud(*boundary_points(shape, 5000, s.seed), np.zeros(2), 1.0)
-    return sp_sdf.train(cloud, s, progress=False)[0]
+    return sp_sdf.train(cloud_2d(shape, s.seed), s, progress=False)[0]
 
 def grid_points(n=GRID):
     axis = np.linspace(-1, 1, n)
@@ -192,14 +203,22 @@ def field_panel(ax, values, shape, title):
     """One fitted field: colours by sp_sdf's convention (blue inside, red outside),
     its zero contour in black and the true curve dashed in green."""
     image, ticks = sp_sdf.sdf_image(ax, values)
-    axis = np.linspace(-1, 1, values.shape[0])
-    exact = exact_grid(shape, values.shape[0])
-    ax.contour(axis, axis, exact.T, levels=[0], colors="limegreen", linewidths=1.2, linestyles="--")
-    if values.min() < 0 < values.max():
-        ax.contour(axis, axis, values.T, levels=[0], colors="black", linewidths=1.2)
+    true_curve(ax, shape)
+    zero_set(ax, values)
     ax.set_title(title, fontsize=9)
     ax.set(xticks=[-1, 0, 1], yticks=[-1, 0, 1])
     return image, ticks
+
+def true_curve(ax, shape):
+    axis = np.linspace(-1, 1, GRID)
+    return ax.contour(axis, axis, exact_grid(shape).T, levels=[0], colors="limegreen", linewidths=1.2,
+                      linestyles="--")
+
+def zero_set(ax, values):
+    """The zero contour of values on the grid in black; None if f has one sign."""
+    if values.min() < 0 < values.max():
+        axis = np.linspace(-1, 1, values.shape[0])
+        return ax.contour(axis, axis, values.T, levels=[0], colors="black", linewidths=1.2)
 
 def panels(fields, shape, path, suptitle):
     """A row of field panels with one colour bar each and a legend for the lines."""
@@ -239,25 +258,41 @@ LINE_X = np.linspace(-2, 2, 401)
 LINE = dict(levels=4, log2_table=10, base_res=4, finest_res=32, hidden=32, batch=256, iters=300,
             device="cpu", lr_decay=0.0)
 
+def wrong_sign(curve):
+    """Where f on LINE_X has the wrong sign, away from S (a false zero crossing)."""
+    away = np.abs(np.abs(LINE_X) - 1) > 0.05
+    return away & (np.sign(curve) != np.sign(np.abs(LINE_X) - 1))
+
 def zigzag(x):
     """Another solution of |f'| = 1 with f(-1) = f(1) = 0: equal to |x| - 1 for |x| >= 1/2,
     it folds back to 0 at x = 0 instead of reaching -1 there."""
     return np.abs(np.abs(x) - 0.5) - 0.5
 
+# S = {-1, +1}: the points -1/2 and 1/2 of the box, normals outward, scale 2 back to x's units
+LINE_CLOUD = sp_sdf.PointCloud(np.array([[-0.5], [0.5]], np.float32), np.array([[-1.0], [1.0]], np.float32),
+                               np.zeros(1), 2.0)
+
+def line_start(s, sphere_start=False):
+    """A field on the line to start from: PyTorch's random layers, or with sphere_start sp_sdf's,
+    the SDF of a small sphere (|x| - 2 init_radius)."""
+    torch.manual_seed(s.seed)
+    field = sp_sdf.make_field(s, dim=1)
+    for layer in [] if sphere_start else [*field.hidden, field.out]:
+        layer.reset_parameters()  # PyTorch's random initialisation
+    return field
+
+@torch.no_grad()
+def line_values(field):
+    """f on LINE_X, in x's units."""
+    return 2 * field(torch.from_numpy(LINE_X / 2).float()[:, None]).numpy()
+
 def fit_line(s, seeds, sphere_start=False):
-    """f on LINE_X for S = {-1, +1} from each seed's start, in x's units: PyTorch's random
-    layers, or with sphere_start sp_sdf's, the SDF of a small sphere (|x| - 2 init_radius)."""
-    cloud = sp_sdf.PointCloud(np.array([[-0.5], [0.5]], np.float32), np.array([[-1.0], [1.0]], np.float32),
-                              np.zeros(1), 2.0)
+    """f on LINE_X for S = {-1, +1} from each seed's start (line_start)."""
     curves = []
     for seed in seeds:
-        torch.manual_seed(seed)
-        field = sp_sdf.make_field(s, dim=1)
-        for layer in [] if sphere_start else [*field.hidden, field.out]:
-            layer.reset_parameters()  # PyTorch's random initialisation
-        field = sp_sdf.train(cloud, dataclasses.replace(s, seed=seed), progress=False, field=field)[0]
-        with torch.no_grad():
-            curves.append(2 * field(torch.from_numpy(LINE_X / 2).float()[:, None]).numpy())
+        seeded = dataclasses.replace(s, seed=seed)
+        field = sp_sdf.train(LINE_CLOUD, seeded, progress=False, field=line_start(seeded, sphere_start))[0]
+        curves.append(line_values(field))
     return curves
 
 def experiment_nonunique(args, out):
@@ -284,8 +319,7 @@ def experiment_nonunique(args, out):
             ax.plot(x, curve, lw=1, label=f"seed {args.seed + k}")
         inside = np.abs(x) < 1
         errors = [np.abs(c - sdf)[inside].max() for c in curves]
-        away = np.abs(np.abs(x) - 1) > 0.05  # the sign away from S: no false zero crossing
-        right_sign = sum((np.sign(c) == np.sign(sdf))[away].all() for c in curves)
+        right_sign = sum(not wrong_sign(c).any() for c in curves)
         ax.set_title(f"{name}\n5 seeds, {right_sign} with the right sign everywhere\n"
                      f"worst |f - sdf| inside S: {max(errors):.2f}", fontsize=9)
         rows.append(dict(experiment="nonunique", shape="S = {-1, 1}", variant=name,
@@ -396,6 +430,212 @@ def metrics_table(rows):
     return "\n".join(lines) + "\n"
 
 # ----------------------------------------------------------------------------
+# The live view (--live): one fit, drawn while it trains, its knobs as widgets.
+
+LIVE_SHAPES = (*SHAPES, "line")  # line: Fig. 1's S = {-1, +1}, from PyTorch's random layers
+LIVE_LOSSES, LIVE_NOISES = ("siren", "siren-heat", "hotspot"), ("none", "exp", "constant", "sine")
+LIVE_BOXES = ("w_surface", "w_normal", "w_eikonal", "w_offsurface", "w_heat", "alpha", "sp_frac", "iters",
+              "seed")
+LIVE_START = dict(shape="star", loss="siren", noise="exp", iters=500, seed=0)
+
+class QuietTextBox(TextBox):
+    """matplotlib's TextBox, less a redraw: at every click anywhere each box stops typing, and
+    drew the whole figure even if it was not typing (nine boxes: nine redraws a click)."""
+    def stop_typing(self):
+        if self.capturekeystrokes:
+            super().stop_typing()
+
+class LiveView:
+    """A matplotlib window: the field with its zero set and the true curve, |grad f|, the loss terms
+    and alpha; below, the controls. Start reads them and trains, a few steps between redraws; Stop
+    halts and leaves the picture; Reset restores LIVE_START. Without a screen (tests) it works the
+    same on Agg, with tick() called by hand instead of by the timer."""
+    REFRESH = 0.15  # seconds of training between redraws (a redraw takes about 0.25 s)
+    PIXELS = 128  # the panels' grid, coarser than GRID: a redraw in less time
+
+    def __init__(self):
+        import matplotlib.pyplot as plt  # the backend already chosen: a window's, or Agg in tests
+        self.fig = fig = plt.figure("playground2d --live", figsize=(13, 7.5), dpi=100)
+        self.ax_field, self.ax_grad, self.ax_loss = (fig.add_axes([x, 0.45, width, 0.48]) for x, width in
+                                                    ((0.04, 0.27), (0.36, 0.27), (0.70, 0.23)))
+        self.ax_alpha = self.ax_loss.twinx()
+        self.radios = {}
+        for k, (name, options) in enumerate((("shape", LIVE_SHAPES), ("loss", LIVE_LOSSES),
+                                             ("noise", LIVE_NOISES))):
+            ax = fig.add_axes([0.03 + 0.13 * k, 0.03, 0.11, 0.32])
+            ax.set_title({"noise": "SP schedule"}.get(name, name), fontsize=9)
+            self.radios[name] = RadioButtons(ax, options)
+        self.boxes = {}  # two columns of five
+        for k, name in enumerate(LIVE_BOXES):
+            ax = fig.add_axes([0.52 + 0.17 * (k // 5), 0.29 - 0.065 * (k % 5), 0.08, 0.045])
+            self.boxes[name] = QuietTextBox(ax, name.replace("_", "-") + " ", textalignment="left")
+        self.buttons = {name: Button(fig.add_axes([0.72 + 0.09 * k, 0.03, 0.08, 0.05]), name)
+                        for k, name in enumerate(("Start", "Stop", "Reset"))}
+        self.status = fig.text(0.55, 0.36, "", fontsize=10)
+        self.radios["loss"].on_clicked(lambda _: self.show_defaults())
+        self.radios["noise"].on_clicked(lambda _: self.show_defaults())
+        for name, act in (("Start", self.start), ("Stop", self.stop), ("Reset", self.reset)):
+            self.buttons[name].on_clicked(lambda _, act=act: act())
+        self.timer = fig.canvas.new_timer(interval=10)
+        self.timer.add_callback(self.tick)
+        self.steps, self.field, self.log, self.running, self.shape = None, None, [], False, None
+        self.grad_bar = fig.colorbar(ScalarMappable(Normalize(0, 2), "viridis"), ax=self.ax_grad,
+                                     fraction=0.046, pad=0.03)
+        self.reset()
+
+    def choice(self, name):
+        return self.radios[name].value_selected
+
+    def base(self):
+        """The playground's settings for the chosen shape: SMALL_2D, or LINE on the line."""
+        return {**(LINE if self.choice("shape") == "line" else SMALL_2D), "loss": self.choice("loss"),
+                "noise": self.choice("noise")}
+
+    def show_defaults(self):
+        """Fill the weights, alpha and fraction boxes with what the chosen loss and schedule give."""
+        s = sp_sdf.Settings(**self.base())
+        for name in LIVE_BOXES[:7]:
+            self.put(name, f"{getattr(s, name):g}")
+        self.fig.canvas.draw_idle()
+
+    def put(self, name, text):
+        """Write a box's text without TextBox.set_val, which redraws the whole figure each time."""
+        self.boxes[name].text_disp.set_text(text)
+
+    def settings(self):
+        """The Settings the controls describe; ValueError with a message if a box is not valid."""
+        given = {}
+        for name, box in self.boxes.items():
+            kind, what = (int, "an integer") if name in ("iters", "seed") else (float, "a number")
+            try:
+                given[name] = kind(box.text)
+            except ValueError:
+                raise ValueError(f"{name.replace('_', '-')}: {box.text!r} is not {what}") from None
+        return sp_sdf.Settings(**{**self.base(), **given})
+
+    def start(self):
+        self.stop()
+        try:
+            s = self.settings()
+        except ValueError as e:
+            return self.say(f"error: {e}", "firebrick")
+        self.shape = self.choice("shape")
+        if self.shape == "line":
+            self.steps = sp_sdf.training(LINE_CLOUD, s, line_start(s))
+        else:
+            self.steps = sp_sdf.training(cloud_2d(self.shape, s.seed), s)
+        self.log, self.running, self.began = [], True, time.perf_counter()
+        self.clear()
+        self.say(f"training {s.iters} steps ...")
+        self.timer.start()
+
+    def tick(self):
+        """Train for REFRESH seconds (or to the end), then redraw."""
+        if not self.running:
+            return
+        until = time.perf_counter() + self.REFRESH
+        for self.field, row in self.steps:
+            self.log.append(row)
+            if time.perf_counter() > until:
+                break
+        else:
+            self.running = False
+            self.timer.stop()
+            self.say(f"done: {len(self.log)} steps in {time.perf_counter() - self.began:.1f} s")
+        self.draw()
+
+    def stop(self):
+        if self.running:
+            self.say(f"stopped at step {len(self.log)}")
+        self.running = False
+        self.timer.stop()
+
+    def reset(self):
+        self.stop()
+        for name, radio in self.radios.items():
+            radio.set_active([label.get_text() for label in radio.labels].index(LIVE_START[name]))
+        self.show_defaults()
+        for name in ("iters", "seed"):
+            self.put(name, str(LIVE_START[name]))
+        self.field, self.log = None, []
+        self.clear()
+        self.grad_bar.ax.set_visible(False)
+        self.say("press Start")
+
+    def clear(self):
+        for ax in (self.ax_field, self.ax_grad, self.ax_loss, self.ax_alpha):
+            ax.clear()
+        self.drawn, self.changing = False, []
+
+    def say(self, text, color="black"):
+        self.status.set_text(text)
+        self.status.set_color(color)
+        self.fig.canvas.draw_idle()
+
+    def draw(self):
+        """Redraw what the fit changes: the axes, the true curve and the legends are made once a fit."""
+        first, self.drawn = not self.drawn, True
+        for artist in self.changing:
+            artist.remove()
+        self.changing = [a for a in (self.draw_line if self.shape == "line" else self.draw_plane)(first) if a]
+        if first:
+            terms = [name for name in sp_sdf.LOSS_TERMS if name in self.log[-1]]
+            self.curves = {name: self.ax_loss.plot([], [], lw=1, label=name)[0] for name in terms}
+            self.curves["alpha"] = self.ax_alpha.plot([], [], color="black", ls=":", lw=1.2)[0]
+            self.ax_loss.set(yscale="log", xlabel="step")
+            self.ax_loss.minorticks_off()  # a faster redraw
+            self.ax_loss.legend(fontsize=8, loc="lower left")
+            self.ax_alpha.set_ylabel("alpha (dotted)")
+            self.ax_alpha.yaxis.set_label_position("right")  # clear() put it back on the left
+        for name, curve in self.curves.items():
+            curve.set_data(range(len(self.log)), [r.get(name, np.nan) for r in self.log])
+        self.ax_loss.relim()
+        self.ax_loss.autoscale_view()
+        self.ax_alpha.set_ylim(0, 1.05 * max(max(r["alpha"] for r in self.log), 0.01))  # x: shared
+        self.ax_loss.set_title(f"loss terms, step {len(self.log)}", fontsize=9)
+        self.fig.canvas.draw_idle()
+
+    def draw_plane(self, first):
+        if first:
+            true_curve(self.ax_field, self.shape)
+            self.ax_field.set(xticks=[-1, 0, 1], yticks=[-1, 0, 1])
+            self.ax_field.set_title("f: learned zero set black, true curve green dashes", fontsize=9)
+            self.ax_grad.set_title("|grad f|: the eikonal term (4) wants 1", fontsize=9)
+            self.grad_bar.ax.set_visible(True)
+        values = field_on_grid(self.field, self.PIXELS)
+        x = torch.from_numpy(grid_points(self.PIXELS)).float().requires_grad_(True)
+        slope = torch.autograd.grad(self.field(x).sum(), x)[0].norm(dim=1).reshape(self.PIXELS, self.PIXELS)
+        return [sp_sdf.sdf_image(self.ax_field, values)[0], zero_set(self.ax_field, values),
+                self.ax_grad.imshow(slope.numpy().T, origin="lower", extent=(-1, 1, -1, 1), interpolation="nearest",
+                                    norm=self.grad_bar.norm, cmap=self.grad_bar.cmap)]
+
+    def draw_line(self, first):
+        from matplotlib.lines import Line2D
+        if first:
+            self.ax_field.plot(LINE_X, np.abs(LINE_X) - 1, color="limegreen", lw=2, ls="--")
+            self.ax_field.plot([-1, 1], [0, 0], "o", color="black", ms=4)
+            handles = [Line2D([], [], color="limegreen", lw=2, ls="--"), Line2D([], [], color="black"),
+                       Line2D([], [], color="red", marker="x", ls="")]
+            self.ax_field.legend(handles, ["|x| - 1", "f", "wrong sign"], fontsize=8, loc="upper center")
+            self.ax_field.set(ylim=(-1.3, 1.3), xlabel="x", aspect="auto")
+            self.ax_grad.axhline(1, color="0.5", lw=0.8)
+            self.ax_grad.set(xlim=(-2, 2), ylim=(0, 2), xlabel="x", aspect="auto")
+            self.ax_grad.set_title("|f'|: the eikonal term (4) wants 1", fontsize=9)
+            self.grad_bar.ax.set_visible(False)
+        curve = line_values(self.field)
+        wrong = wrong_sign(curve)
+        self.ax_field.set_title(f"S = {{-1, +1}}: {wrong.sum()} points of {len(LINE_X)} with the wrong sign",
+                                fontsize=9)
+        return [*self.ax_field.plot(LINE_X, curve, color="black", lw=1.2),
+                *self.ax_field.plot(LINE_X[wrong], curve[wrong], "x", color="red", ms=4, label="wrong sign"),
+                *self.ax_grad.plot(LINE_X[1:], np.abs(np.diff(curve)) / np.diff(LINE_X), color="tab:blue")]
+
+    def run(self):
+        import matplotlib.pyplot as plt
+        self.start()
+        plt.show()
+
+# ----------------------------------------------------------------------------
 # Command line.
 
 def parse_args(argv):
@@ -408,6 +648,8 @@ def parse_args(argv):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="out/playground2d")
     parser.add_argument("--show", action="store_true", help="open the figures in a window at the end")
+    parser.add_argument("--live", action="store_true",
+                        help="a window instead: one fit drawn while it trains, its knobs as controls")
     args = parser.parse_args(argv)
     if args.shape is not None and args.shape not in SHAPES:
         parser.error(f"--shape {args.shape}: unknown; one of {', '.join(SHAPES)}")
@@ -425,6 +667,11 @@ def main(argv=None):
         if args.list:
             print("\n".join(f"{name:10s} {what}" for name, (what, _) in SHAPES.items()))
             return
+        if args.live:
+            if not open_window():
+                raise sp_sdf.UserError("--live: no window can open here (no display, or no Tk, Qt or "
+                                       "macOS toolkit for matplotlib)")
+            return LiveView().run()
         out = sp_sdf.prepare_out_dir(args.out, [], [])
         rows, start = [], time.perf_counter()
         for name, run in EXPERIMENTS.items():
@@ -443,15 +690,20 @@ def main(argv=None):
     if args.show:
         show(out)
 
-def show(out):
+def open_window():
+    """Switch matplotlib to a backend that opens windows, if this machine has one; True if so."""
     plt = sp_sdf.pyplot()
     for backend in ("macosx", "QtAgg", "TkAgg"):  # whichever this machine can open
         try:
             plt.switch_backend(backend)
-            break
+            return True
         except Exception:  # no such toolkit, or no display
             continue
-    else:
+    return False
+
+def show(out):
+    plt = sp_sdf.pyplot()
+    if not open_window():
         print("(--show: no window can open here; the figures are in the folder)")
         return
     for path in sorted(out.glob("*.png")):

@@ -694,6 +694,18 @@ def pick_device(name):
 def train(cloud: PointCloud, s: Settings, progress=True, field=None):
     """Fit a field (by default a new one, make_field) to the cloud; return it and the per-step log."""
     from tqdm import tqdm
+    log = []
+    # disable=None: a bar on a terminal, none in a log file
+    with tqdm(total=s.iters, disable=None if progress else True, desc="training", unit="step") as bar:
+        for field, row in training(cloud, s, field):
+            log.append(row)
+            bar.update()
+            bar.set_postfix(loss=f"{row['total']:.3g}", alpha=f"{row['alpha']:.3g}", refresh=False)
+    return field, log
+
+def training(cloud: PointCloud, s: Settings, field=None):
+    """The training loop, a step at a time: after each step, yield the field and the step's log row
+    (playground2d.py's live view draws between them)."""
     device = pick_device(s.device)
     speed_up_cpu()
     torch.manual_seed(s.seed)
@@ -703,17 +715,13 @@ def train(cloud: PointCloud, s: Settings, progress=True, field=None):
     normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
     opt = make_optimizer(field, s)
     schedule = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: lr_factor(step, s))
-    log, start = [], time.perf_counter()
-    # disable=None: a bar on a terminal, none in a log file
-    bar = tqdm(range(s.iters), disable=None if progress else True, desc="training", unit="step")
-    for step in bar:
+    start = time.perf_counter()
+    for step in range(s.iters):
         alpha, (lr_table, lr) = sp_alpha(step, s), schedule.get_last_lr()
         terms = training_step(field, opt, points, normals, s, alpha, loss_weights(step / s.iters, s))
         schedule.step()
-        log.append(dict(step=step, seconds=time.perf_counter() - start, alpha=alpha, lr=lr,
-                        lr_table=lr_table, total=sum(terms.values()), **terms))
-        bar.set_postfix(loss=f"{log[-1]['total']:.3g}", alpha=f"{alpha:.3g}", refresh=False)
-    return field, log
+        yield field, dict(step=step, seconds=time.perf_counter() - start, alpha=alpha, lr=lr,
+                          lr_table=lr_table, total=sum(terms.values()), **terms)
 
 def lr_factor(step, s: Settings):
     """Both learning rates at a step, as a fraction of their start: 1, then over the last s.lr_decay of
@@ -994,11 +1002,12 @@ def sdf_image(ax, values):
     """Draw values[i, j] = f(u_i, v_j) on [-1, 1]^2: white at 0, blue inside, red outside, each sign
     with its own half of the colour map (the inside is usually much thinner); return the image
     and colour-bar ticks for both halves."""
+    from matplotlib import colormaps
     from matplotlib.colors import TwoSlopeNorm
     from matplotlib.ticker import MaxNLocator
     norm = TwoSlopeNorm(0, min(values.min(), -1e-6), max(values.max(), 1e-6))
     image = ax.imshow(values.T, origin="lower", extent=(-1, 1, -1, 1), norm=norm,
-                      cmap=pyplot().get_cmap("RdBu_r", 64))  # 64 colours: smooth, and a small PNG
+                      cmap=colormaps["RdBu_r"].resampled(64))  # 64 colours: smooth, and a small PNG
     ticks = np.union1d(MaxNLocator(3).tick_values(norm.vmin, 0), MaxNLocator(5).tick_values(0, norm.vmax))
     return image, ticks[(ticks >= norm.vmin) & (ticks <= norm.vmax)]
 

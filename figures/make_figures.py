@@ -446,7 +446,23 @@ def run_playground(place):
         playground2d.main(argv + (["--iters", "3"] if place.quick else []))
     for png in sorted(folder.glob("*.png")):
         sp_sdf.save_with_palette(png, place.root / "figures" / f"playground-{png.name}")
+    live_screenshot(place.root / "figures" / "playground-live.png", place.quick)
     return playground_tables(folder)
+
+
+def live_screenshot(path, quick):
+    """The live view (playground2d.py --live) as it ends a fit of the rings without SP, drawn on Agg;
+    no palette, which would lose the true curve's green."""
+    sp_sdf.pyplot()
+    view = playground2d.LiveView()
+    view.radios["shape"].set_active(playground2d.LIVE_SHAPES.index("rings"))
+    view.radios["noise"].set_active(playground2d.LIVE_NOISES.index("none"))
+    view.put("iters", "3" if quick else str(playground2d.LIVE_START["iters"]))
+    view.start()
+    while view.running:
+        view.tick()
+    sp_sdf.write_atomic(path, lambda tmp: view.fig.savefig(tmp, format="png", dpi=72))  # under 300 KB
+    sp_sdf.pyplot().close(view.fig)
 
 
 def fill_tables(found, path):

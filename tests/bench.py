@@ -1,7 +1,7 @@
 """Speed benchmark of sp_sdf.py (not a test: pytest does not collect it).
 
     python tests/bench.py                  # everything: about 6 minutes on a 2-core CPU
-    python tests/bench.py metrics memory   # some of the parts: training grid metrics memory processes
+    python tests/bench.py metrics memory   # some of the parts: training grid metrics memory processes live
 
 1. The training step of the default model (10k surface + 10k off-surface points,
    SP on, the default loss) with sp_sdf's two fields: the fast one (FastSDFField, the
@@ -22,6 +22,8 @@
 4. Peak resident memory of meshing at 512^3, and the time from launching
    `python sp_sdf.py cloud.xyz` with a 100k-point cloud to its first training step,
    each in a fresh process.
+5. live: `playground2d.py --live` (drawn on Agg, as in a window): the time to open it, to
+   fit the star's 500 steps, and between redraws.
 """
 import contextlib
 import dataclasses
@@ -332,8 +334,43 @@ def bench_processes():
               f"(median of 3: {', '.join(f'{v:.1f}' for v in seconds)})")
 
 
+LIVE = """
+import sys, time
+t0 = time.perf_counter()
+sys.path.insert(0, {root!r})
+import sp_sdf, playground2d
+sp_sdf.pyplot()  # Agg: a window's timer calls tick() as this loop does, and draws when idle
+view = playground2d.LiveView()
+view.fig.canvas.draw()
+print(f"{{time.perf_counter() - t0:.1f}}", flush=True)
+for _ in range(3):
+    view.reset()
+    start = last = time.perf_counter()
+    gaps = []
+    view.start()
+    while view.running:
+        view.tick()  # on Agg its draw_idle() draws at once
+        gaps.append(time.perf_counter() - last)
+        last = time.perf_counter()
+    print(f"{{last - start:.1f}} {{' '.join(f'{{g:.2f}}' for g in gaps)}}", flush=True)
+"""
+
+
+def bench_live():
+    """playground2d.py --live without a screen: the time to its window, then three 500-step fits of
+    the star (the first fit of a process warms up): the fit's time and the time between redraws."""
+    r = subprocess.run([sys.executable, "-c", LIVE.format(root=str(ROOT))], check=True, capture_output=True,
+                       text=True)
+    window, *fits = r.stdout.split("\n")[:4]
+    print(f"live view: imports and window {window} s")
+    for k, line in enumerate(fits):
+        seconds, *gaps = map(float, line.split())
+        print(f"  fit {k + 1}: 500 steps in {seconds:.1f} s; redraw every {statistics.median(gaps):.2f} s "
+              f"(median), first {gaps[0]:.2f} s, the others at most {max(gaps[1:]):.2f} s")
+
+
 PARTS = dict(training=lambda: (bench_training(), bench_table_size(), bench_chunks()), grid=bench_grid,
-             metrics=bench_metrics, memory=bench_memory, processes=bench_processes)
+             metrics=bench_metrics, memory=bench_memory, processes=bench_processes, live=bench_live)
 
 if __name__ == "__main__":
     sys.stdout.reconfigure(line_buffering=True)  # in order with the child processes' lines
