@@ -34,6 +34,7 @@ import json
 import math
 import operator
 import os
+import statistics
 import sys
 import tempfile
 import textwrap
@@ -1095,14 +1096,24 @@ def plot_compare(meshes, logs, path, up="z"):
     fig.savefig(path)
     plt.close(fig)
 
+COMPARED = dict(chamfer=".4g", hausdorff=".4g", iou=".4f", components="g", train_seconds=".1f")
+
 def compare_table(results):
-    """A Markdown table of the runs' metrics, like the report's Table 1 ('-' without a ground truth)."""
+    """A Markdown table of the runs' metrics, like the report's Table 1 ('-' without a ground truth);
+    a metric measured at several seeds (a list) as its median (min-max)."""
     lines = ["| method | Chamfer | Hausdorff | IoU | components | train s |",
              "|---|---:|---:|---:|---:|---:|"]
     for name, r in results.items():
-        measured = (f"{r['chamfer']:.4g} | {r['hausdorff']:.4g} | {r['iou']:.4f} | {r['components']}"
-                    if "chamfer" in r else "- | - | - | -")
-        lines.append(f"| {name} | {measured} | {r['train_seconds']:.1f} |")
+        cells = []
+        for metric, spec in COMPARED.items():
+            values = sorted(v if isinstance(v, list) else [v]) if (v := r.get(metric)) is not None else None
+            if values is None:
+                cells.append("-")
+            elif len(values) == 1:
+                cells.append(format(values[0], spec))
+            else:
+                cells.append(f"{statistics.median(values):{spec}} ({values[0]:{spec}}-{values[-1]:{spec}})")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 # ----------------------------------------------------------------------------
@@ -1122,7 +1133,7 @@ def write_atomic(path, write):
 def write_outputs(out, writers):
     """Write each output {name: write(tmp)} into the folder `out` with write_atomic. On a full disk
     the others are still tried, then a UserError says which are complete."""
-    out.mkdir(exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)  # RUN/seedS/ of --seeds: two levels
     done, failed = [], []
     for name, write in writers.items():
         try:
@@ -1190,6 +1201,9 @@ def make_parser():
                         metavar="RUN,RUN", help="runs with the same seed and data, each an SP schedule "
                              f"({', '.join(SCHEDULE_PRESETS)}), a loss ({', '.join(LOSS_PRESETS)}) or both "
                              "(siren+none); writes compare.md and compare.png")
+    parser.add_argument("--seeds", type=seed_list, metavar="S,S",
+                        help="each run once per seed (0,1,2; one number n: seeds 0 to n-1), into "
+                             "RUN/seedS/; metrics.json and compare.md give each metric's median and range")
     parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
                         help="cpu: the defaults below; paper: the official code's GPU size, "
                              + json.dumps(PAPER_PRESET) + " (default: cpu)")
@@ -1204,13 +1218,27 @@ def make_parser():
         parser.add_argument(option, default=argparse.SUPPRESS, help=help_text, **how)
     return parser
 
+def seed_list(text):
+    """--seeds: "0,1,2", or a count "3" for 0, 1, 2."""
+    try:
+        seeds = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seeds like 0,1,2 or a count like 3, got {text!r}")
+    seeds = list(range(seeds[0])) if "," not in text else seeds
+    if not seeds or len(set(seeds)) < len(seeds) or not all(0 <= v < 2 ** 32 for v in seeds):
+        raise argparse.ArgumentTypeError(f"expected distinct seeds in [0, 2^32) or a count >= 1, got {text!r}")
+    return seeds
+
 def parse_args(argv):
-    """The runs of a command line ({name: Settings}: "run", or those of --compare), the input, the
-    output folder and the ground-truth mesh."""
+    """The runs of a command line ({name: Settings}: "run", or those of --compare), the seeds of
+    --seeds (None without), the input, the output folder and the ground-truth mesh."""
     args = vars(make_parser().parse_args(argv))
-    input_path, out, gt, preset, runs = (args.pop(k) for k in ("input", "out", "gt", "preset", "compare"))
+    input_path, out, gt, preset, runs, seeds = (args.pop(k) for k in ("input", "out", "gt", "preset", "compare",
+                                                                      "seeds"))
     if runs is not None and not runs:
         raise UserError("--compare: expected a comma-separated list of runs, got none")
+    if seeds is not None and "seed" in args:
+        raise UserError("--seeds and --seed: give one of them")
     knob_of = {**dict.fromkeys(SCHEDULE_PRESETS, "noise"), **dict.fromkeys(LOSS_PRESETS, "loss")}
     paper = PAPER_PRESET if preset == "paper" else {}
     variants, seen = {}, []
@@ -1238,7 +1266,7 @@ def parse_args(argv):
             variants[run_name] = Settings(**{**own, **args, **change})
         except ValueError as e:
             raise UserError(f"--compare: {e}" if change else str(e))
-    return variants, input_path, out or str(Path("out") / Path(input_path).stem), gt
+    return variants, seeds, input_path, out or str(Path("out") / Path(input_path).stem), gt
 
 def run(cloud: PointCloud, s: Settings, out, input_path):
     """Train, mesh, measure and draw; write every output into the folder `out`."""
@@ -1271,26 +1299,53 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
     print(f"wrote {out}/")
     return dict(field=field, mesh=mesh, log=log, metrics=metrics, train_seconds=seconds)
 
-def compare(cloud: PointCloud, variants, out, input_path):
-    """Run each variant into out/<name>/, then tabulate and draw them side by side."""
+def run_folder(out, name, seed, seeds):
+    """Where a run writes: out/NAME/ (out/ itself for the single run), and in it seedS/ with --seeds."""
+    folder = Path(out) if name == "run" else Path(out) / name
+    return folder / f"seed{seed}" if seeds else folder
+
+def numbers(result):
+    """A run's metrics (COMPARED), or without a ground truth its training time alone."""
+    found = result["metrics"] or dict(train_seconds=result["train_seconds"])
+    return {metric: found[metric] for metric in COMPARED if metric in found}
+
+def median_seed(runs):
+    """The seed whose run has the median Chamfer (without a ground truth, the median final loss)."""
+    measure = lambda seed: numbers(runs[seed]).get("chamfer", runs[seed]["log"][-1]["total"])
+    return sorted(runs, key=measure)[(len(runs) - 1) // 2]
+
+def compare(cloud: PointCloud, variants, out, input_path, seeds=None):
+    """Run each variant (at each of `seeds`) into its run_folder, then tabulate and draw them side
+    by side; over seeds each metric's median and range (also in metrics.json), and the median seed."""
     results = {}
     for name, s in variants.items():
-        print(f"--- {name}")
-        results[name] = run(cloud, s, Path(out) / name, input_path)
-    table = compare_table({name: r["metrics"] or dict(train_seconds=r["train_seconds"])
-                           for name, r in results.items()})
-    meshes = {name: r["mesh"] for name, r in results.items()}
-    logs = {name: r["log"] for name, r in results.items()}
+        results[name] = {}
+        for seed in seeds or [s.seed]:
+            print(f"--- {name}" + (f", seed {seed}" if seeds else ""))
+            folder = run_folder(out, name, seed, seeds)
+            results[name][seed] = run(cloud, dataclasses.replace(s, seed=seed), folder, input_path)
+    measured = {name: {metric: [numbers(r)[metric] for r in runs.values()]
+                       for metric in numbers(next(iter(runs.values())))}
+                for name, runs in results.items()}  # {name: {metric: a value per seed}}
+    table = compare_table(measured)
+    middle = {(f"{name}, seed {median_seed(runs)}" if seeds else name): runs[median_seed(runs)]
+              for name, runs in results.items()}
     up = preview_up(next(iter(variants.values())), input_path)  # the variants share the input
-    write_outputs(Path(out), {
-        "compare.md": lambda tmp: Path(tmp).write_text(table),
-        "compare.png": lambda tmp: plot_compare(meshes, logs, tmp, up)})
+    writers = {"compare.md": lambda tmp: Path(tmp).write_text(table),
+               "compare.png": lambda tmp: plot_compare({k: r["mesh"] for k, r in middle.items()},
+                                                       {k: r["log"] for k, r in middle.items()}, tmp, up)}
+    if seeds:
+        summary = {name: {metric: dict(median=statistics.median(v), min=min(v), max=max(v),
+                                       seeds=dict(zip(map(str, seeds), v))) for metric, v in m.items()}
+                   for name, m in measured.items()}
+        writers["metrics.json"] = lambda tmp: write_json(tmp, summary)
+    write_outputs(Path(out), writers)
     print(table)
     return results
 
 def main(argv=None):
     try:
-        variants, input_path, out, gt = parse_args(sys.argv[1:] if argv is None else argv)
+        variants, seeds, input_path, out, gt = parse_args(sys.argv[1:] if argv is None else argv)
         s = next(iter(variants.values()))  # the variants differ in noise or loss, not in data
         device = pick_device(s.device)
         t0 = time.perf_counter()
@@ -1310,13 +1365,15 @@ def main(argv=None):
             print(f"ground truth: {gt}")
         for variant in variants.values():
             check_memory(variant, device, cloud.points.shape[1])
-        single = list(variants) == ["run"]
-        names = OUTPUT_FILES if single else [f"{v}/{file}" for v in variants for file in OUTPUT_FILES]
+        single = list(variants) == ["run"] and not seeds
+        names = OUTPUT_FILES if single else ["compare.md", "compare.png", "metrics.json"] + [
+            str(run_folder(Path(), v, seed, seeds) / file) for v in variants for seed in seeds or [None]
+            for file in OUTPUT_FILES]
         out = prepare_out_dir(out, names, [input_path, gt])
         if single:
             run(cloud, s, out, input_path)
         else:
-            compare(cloud, variants, out, input_path)
+            compare(cloud, variants, out, input_path, seeds)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)

@@ -256,7 +256,7 @@ def stretched_creature(place):
 
 def settings_of(command, place):
     """The settings the command asks for today, as its settings.json holds them."""
-    variants, inp, _, _ = sp_sdf.parse_args(place.argv(command))
+    variants, _, inp, _, _ = sp_sdf.parse_args(place.argv(command))
     return dict(input=inp, **dataclasses.asdict(variants["run"]))
 
 

@@ -67,6 +67,11 @@ BAD_OPTIONS = {
     "skip 1": (["--skip", "1"], ["--skip"]),
     "resolution too large": (["--resolution", "5000"], ["--resolution", "<= 1024"]),
     "missing gt": (["--gt", "/nonexistent/gt.ply"], ["--gt", "no such file"]),
+    "repeated seeds": (["--seeds", "0,1,0"], ["--seeds", "distinct", "'0,1,0'"]),
+    "seeds not numbers": (["--seeds", "a,b"], ["--seeds", "'a,b'"]),
+    "zero seeds": (["--seeds", "0"], ["--seeds", "count >= 1"]),
+    "negative seeds": (["--seeds", "2,-1"], ["--seeds", "[0, 2^32)"]),
+    "seeds and seed": (["--seeds", "3", "--seed", "4"], ["--seeds", "--seed"]),
 }
 
 
@@ -153,7 +158,7 @@ def test_every_settings_knob_is_an_option():
     options = {a.dest for a in p._actions}
     import dataclasses
     assert {f.name for f in dataclasses.fields(sp_sdf.Settings)} <= options
-    variants, inp, out, gt = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--iters", "7",
+    variants, _, inp, out, gt = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--iters", "7",
                                                 "--no-smoothstep"])
     s = variants["run"]
     assert ((s.hidden, s.layers, s.skip, s.batch, s.iters, s.lr, s.log2_table, s.lr_decay)

@@ -209,9 +209,31 @@ def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
         assert min(image.shape[:2]) > 200 and image[..., :3].std() > 0.05
 
 
+TINY = ["--iters", "12", "--batch", "300", "--levels", "3", "--log2-table", "10",
+        "--finest-res", "32", "--hidden", "16", "--resolution", "24", "--samples", "3000"]
+
+
+def test_seeds_repeat_single_runs_and_give_median_and_range(sphere_xyz, tmp_path):
+    trimesh.creation.icosphere(4, 0.7).apply_translation([0.3, -0.2, 0.1]).export(tmp_path / "sphere_gt.ply")
+    out = tmp_path / "seeds"
+    sp_sdf.main([str(sphere_xyz), "--out", str(out), "--compare", "none,sine", "--seeds", "0,2,5", *TINY])
+    sp_sdf.main([str(sphere_xyz), "--out", str(tmp_path / "one"), "--noise", "sine", "--seed", "2", *TINY])
+    # each seed's run is the single run with that --seed
+    assert (out / "sine" / "seed2" / "mesh.ply").read_bytes() == (tmp_path / "one" / "mesh.ply").read_bytes()
+    summary = json.loads((out / "metrics.json").read_text())
+    rows = {r.split("|")[1].strip(): r for r in (out / "compare.md").read_text().splitlines()[2:]}
+    for variant in ("none", "sine"):
+        chamfer = sorted(json.loads((out / variant / f"seed{k}" / "metrics.json").read_text())["chamfer"]
+                         for k in (0, 2, 5))
+        assert summary[variant]["chamfer"] == dict(median=chamfer[1], min=chamfer[0], max=chamfer[2],
+                                                   seeds=summary[variant]["chamfer"]["seeds"])
+        assert sorted(summary[variant]["chamfer"]["seeds"].values()) == chamfer
+        assert rows[variant].split("|")[2].strip() == f"{chamfer[1]:.4g} ({chamfer[0]:.4g}-{chamfer[2]:.4g})"
+    assert matplotlib.image.imread(out / "compare.png")[..., :3].std() > 0.05
+
+
 def test_compare_writes_one_row_per_variant(sphere_xyz, tmp_path):
-    tiny = ["--iters", "12", "--batch", "300", "--levels", "3", "--log2-table", "10",
-            "--finest-res", "32", "--hidden", "16", "--resolution", "24", "--samples", "3000"]
+    tiny = TINY
     out = tmp_path / "cmp"
     # NAME_gt.ply beside NAME.xyz is the ground truth, as in shapes/
     trimesh.creation.icosphere(4, 0.7).apply_translation([0.3, -0.2, 0.1]).export(tmp_path / "sphere_gt.ply")

@@ -99,8 +99,8 @@ def test_every_command_parses(doc):
             parsed = parsers[argv[1]](argv[2:])
         except sp_sdf.UserError as e:
             pytest.fail(f"{doc}: {shlex.join(argv)}: {e}")
-        if argv[1] == "sp_sdf.py" and parsed[1].startswith("shapes/"):
-            assert (ROOT / parsed[1]).is_file(), f"{doc}: {shlex.join(argv)}: no {parsed[1]}"
+        if argv[1] == "sp_sdf.py" and parsed[2].startswith("shapes/"):
+            assert (ROOT / parsed[2]).is_file(), f"{doc}: {shlex.join(argv)}: no {parsed[2]}"
 
 
 def test_the_tutorial_shows_every_command_that_made_its_numbers():
