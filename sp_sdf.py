@@ -82,6 +82,8 @@ class Settings:
     w_heat: float | None = knob(None, "weight of the heat loss (9) at first [siren 0, else 40]", ge=0)
     normal_form: str = knob("cos", "the normal loss (3) as 1 - cos(grad f, n), the official code's, or as "
                                    "1 - grad f . n, the report's formula", choices=("cos", "dot"))
+    eikonal_form: str = knob("abs", "the eikonal loss (4) as | |grad f| - 1 |, the report's, or its square, "
+                                    "the official code's", choices=("abs", "square"))
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, else 3]", gt=0)
     # HotSpot's schedules (ramp): a small lambda clears far false surfaces; growing, it tends to the SDF (15)
@@ -173,10 +175,18 @@ SCHEDULE_PRESETS = {
     "constant": dict(alpha=0.02, sp_frac=1 / 3),
     "sine": dict(alpha=0.4, sp_frac=0.5),
 }
-# The official code's GPU setup; its SP: alpha 0.02 of its [0, 1] cube (2.1 % of the diagonal), first quarter
-PAPER_PRESET = dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
-                    lr_decay=0.0, log2_table=19, weight_norm=True, noise="constant", alpha=0.021,
-                    sp_frac=0.25)
+# --preset: report, the report's setup as written (loss (6), SP exp from 2 % over the first third, 500
+# steps; rates constant, as in the official code it ran); paper, the official code's whole GPU setup, its
+# loss (6) with the eikonal term squared and weighted 50, SP: alpha 0.02 of its [0, 1] cube (2.1 % of the
+# diagonal) over the first quarter. Its loss's and schedule's knobs apply where a run keeps them.
+PRESETS = {
+    "cpu": {},
+    "report": dict(loss="siren", noise="exp", alpha=0.02, sp_frac=1 / 3, iters=500, lr_decay=0.0),
+    "paper": dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
+                  lr_decay=0.0, log2_table=19, weight_norm=True, loss="siren", w_eikonal=50.0,
+                  eikonal_form="square", noise="constant", alpha=0.021, sp_frac=0.25),
+}
+PRESET_GROUPS = dict(loss=("loss", "w_eikonal", "eikonal_form"), noise=("noise", "alpha", "sp_frac"))
 
 def check_knob(f, value):
     """Raise ValueError naming the option if `value` is not one the knob allows."""
@@ -587,9 +597,11 @@ def normal_loss(grad_surface, normals, form="cos"):
         return (1 - (grad_surface * normals).sum(-1)).mean()
     return (1 - F.cosine_similarity(grad_surface, normals, dim=-1)).mean()
 
-def eikonal_loss(grad):
-    """(4): |grad f| = 1 everywhere (absolute value as in the report; the official SP code squares it)."""
-    return (grad.norm(dim=-1) - 1).abs().mean()
+def eikonal_loss(grad, form="abs"):
+    """(4): |grad f| = 1 everywhere, the residual's absolute value as in the report, or with "square"
+    its square, as the official SP code."""
+    residual = grad.norm(dim=-1) - 1
+    return (residual.abs() if form == "abs" else residual.pow(2)).mean()
 
 def offsurface_loss(f_off, gamma):
     """(5): penalise small |f| away from the surface: no spurious zero level sets."""
@@ -630,7 +642,7 @@ def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=Non
         offsurface=n_off / batch, heat=n_off / batch)
     compute = dict(surface=lambda: surface_loss(f[:n_surface]),
                    normal=lambda: normal_loss(grad[:n_surface], normals, s.normal_form),
-                   eikonal=lambda: eikonal_loss(grad),
+                   eikonal=lambda: eikonal_loss(grad, s.eikonal_form),
                    offsurface=lambda: offsurface_loss(f[n_surface:], s.gamma),
                    heat=lambda: heat_loss(f[n_surface:], grad[n_surface:], weights["lambda"], importance))
     return {name: weights[name] * share[name] * compute[name]()
@@ -1204,9 +1216,10 @@ def make_parser():
     parser.add_argument("--seeds", type=seed_list, metavar="S,S",
                         help="each run once per seed (0,1,2; one number n: seeds 0 to n-1), into "
                              "RUN/seedS/; metrics.json and compare.md give each metric's median and range")
-    parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
-                        help="cpu: the defaults below; paper: the official code's GPU size, "
-                             + json.dumps(PAPER_PRESET) + " (default: cpu)")
+    parser.add_argument("--preset", choices=PRESETS, default="cpu",
+                        help="cpu: the defaults below; report: the report's setup, "
+                             + json.dumps(PRESETS["report"]) + "; paper: the official code's, "
+                             + json.dumps(PRESETS["paper"]) + " (default: cpu)")
     for setting in dataclasses.fields(Settings):
         meta, option, default = setting.metadata, "--" + setting.name.replace("_", "-"), setting.default
         # a knob that a preset fills in (default None) names each preset's value in its help
@@ -1240,7 +1253,7 @@ def parse_args(argv):
     if seeds is not None and "seed" in args:
         raise UserError("--seeds and --seed: give one of them")
     knob_of = {**dict.fromkeys(SCHEDULE_PRESETS, "noise"), **dict.fromkeys(LOSS_PRESETS, "loss")}
-    paper = PAPER_PRESET if preset == "paper" else {}
+    preset = PRESETS[preset]
     variants, seen = {}, []
     for run_name in runs or ["run"]:
         change = {}
@@ -1257,11 +1270,12 @@ def parse_args(argv):
         if change in seen:
             raise UserError(f"--compare: {run_name!r} repeats a run; expected a list without repeats")
         seen.append(change)
-        # the preset's SP belongs to its own schedule, and not to HotSpot, which runs without SP unless told
-        hotspot = change.get("loss", args.get("loss")) == "hotspot"
-        schedule = change.get("noise", args.get("noise", None if hotspot else paper.get("noise")))
-        own = {k: v for k, v in paper.items()
-               if not (schedule != paper.get("noise") and k in ("noise", "alpha", "sp_frac"))}
+        # the preset's loss and SP knobs go with its loss and schedule; HotSpot runs without SP unless told
+        loss = change.get("loss", args.get("loss", preset.get("loss")))
+        chosen = dict(loss=loss, noise=change.get("noise", args.get(
+            "noise", None if loss == "hotspot" else preset.get("noise"))))
+        own = {k: v for k, v in preset.items()
+               if not any(k in keys and chosen[group] != preset.get(group) for group, keys in PRESET_GROUPS.items())}
         try:
             variants[run_name] = Settings(**{**own, **args, **change})
         except ValueError as e:

@@ -321,6 +321,31 @@ def test_the_paper_presets_noise_belongs_to_its_own_schedule():
     assert (hot.noise, hot.alpha, hot.sp_frac) == ("constant", 0.021, 0.25)
 
 
+def test_the_report_preset_is_the_reports_setup_as_written():
+    """Its 'Experimental Setup': loss (6) with 3e3, 1e2, 5, 1e2 and gamma 100, alpha 0.02 of the
+    diagonal decayed exponentially over the first third, 500 iterations."""
+    runs = sp_sdf.parse_args(["x.xyz", "--preset", "report", "--compare", "none,exp"])[0]
+    for name, s in runs.items():
+        assert (s.loss, s.w_surface, s.w_normal, s.w_eikonal, s.w_offsurface, s.w_heat, s.gamma, s.iters) == (
+            "siren", 3e3, 1e2, 5.0, 1e2, 0.0, 100.0, 500)
+        assert (s.eikonal_ramp, s.eikonal_form, s.lr_decay) == (1.0, "abs", 0.0)
+    assert (runs["exp"].noise, runs["exp"].alpha, runs["exp"].sp_frac) == ("exp", 0.02, pytest.approx(1 / 3))
+    assert (runs["none"].noise, runs["none"].alpha) == ("none", 0.0)
+
+
+def test_the_paper_presets_loss_is_the_official_codes_and_belongs_to_it():
+    """The official code: SIREN's weights, but the eikonal residual squared and weighted 5e1; a run
+    with another loss keeps that loss's own eikonal term."""
+    (paper,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper"])[0].values()
+    assert (paper.loss, paper.w_surface, paper.w_normal, paper.w_offsurface, paper.w_eikonal,
+            paper.eikonal_form) == ("siren", 3e3, 1e2, 1e2, 50.0, "square")
+    runs = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--compare", "siren,hotspot,siren-heat"])[0]
+    assert [(s.w_eikonal, s.eikonal_form, s.hidden) for s in runs.values()] == [
+        (50.0, "square", 256), (3.0, "abs", 256), (5.0, "abs", 256)]
+    (mine,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--w-eikonal", "7"])[0].values()
+    assert (mine.w_eikonal, mine.eikonal_form) == (7.0, "square")
+
+
 def test_outputs_get_the_permissions_of_new_files_and_importing_changes_nothing(tmp_path):
     """With umask 027 an output is rw-r----- (0666 less the umask), like any new file, and
     importing the module (in a fresh process) leaves the process's umask as it was."""

@@ -46,6 +46,9 @@ def test_losses_grow_on_perturbed_fields(samples):
     assert sp_sdf.surface_loss(f_on) == pytest.approx(0.1, abs=1e-6)
     _, g_flat = sphere(off, scale=0.5)  # |grad f| = 0.5 everywhere
     assert sp_sdf.eikonal_loss(g_flat) == pytest.approx(0.5, abs=1e-6)
+    assert sp_sdf.eikonal_loss(g_flat, "square") == pytest.approx(0.25, abs=1e-6)  # the official code's
+    steep = torch.tensor([[2.0, 0, 0], [0, 0.3, 0.4]])  # |grad f| 2 and 0.5: residuals 1 and -0.5
+    assert sp_sdf.eikonal_loss(steep) == pytest.approx(0.75) and sp_sdf.eikonal_loss(steep, "square") == 0.625
     _, g_inward = sphere(on, scale=-1.0)  # normals flipped: 1 - cos = 2
     assert sp_sdf.normal_loss(g_inward, normals) == pytest.approx(2.0, abs=1e-6)
     f_off, g_off = sphere(off)
