@@ -28,6 +28,7 @@ import ctypes
 import dataclasses
 import errno
 import functools
+import importlib.util
 import io
 import itertools
 import json
@@ -1099,9 +1100,9 @@ def plot_compare(meshes, logs, path, up="z"):
         # the colour of its loss curve; a long name on two lines, to stay over its panel
         ax.set_title(textwrap.fill(name, 30), color=f"C{i}", fontsize=10)
         ax.set_axis_off()
-        rows = logs[name]
-        loss_ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows],
-                     color=f"C{i}", lw=1, label=name)
+        if rows := logs[name]:  # screened Poisson has none
+            loss_ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows],
+                         color=f"C{i}", lw=1, label=name)
     loss_ax.set(yscale="log", xlabel="step", ylabel="total loss")
     loss_ax.grid(True, alpha=0.3)
     loss_ax.legend(fontsize=8)
@@ -1212,7 +1213,8 @@ def make_parser():
     parser.add_argument("--compare", type=lambda text: [v.strip() for v in text.split(",") if v.strip()],
                         metavar="RUN,RUN", help="runs with the same seed and data, each an SP schedule "
                              f"({', '.join(SCHEDULE_PRESETS)}), a loss ({', '.join(LOSS_PRESETS)}) or both "
-                             "(siren+none); writes compare.md and compare.png")
+                             "(siren+none), or poisson: screened Poisson on the same points (pip install "
+                             "pymeshlab); writes compare.md and compare.png")
     parser.add_argument("--seeds", type=seed_list, metavar="S,S",
                         help="each run once per seed (0,1,2; one number n: seeds 0 to n-1), into "
                              "RUN/seedS/; metrics.json and compare.md give each metric's median and range")
@@ -1255,12 +1257,15 @@ def parse_args(argv):
     knob_of = {**dict.fromkeys(SCHEDULE_PRESETS, "noise"), **dict.fromkeys(LOSS_PRESETS, "loss")}
     preset = PRESETS[preset]
     variants, seen = {}, []
+    if "poisson" in (runs or []) and importlib.util.find_spec("pymeshlab") is None:
+        raise UserError("--compare poisson: screened Poisson comes from pymeshlab, which is not installed "
+                        "(pip install pymeshlab)")
     for run_name in runs or ["run"]:
         change = {}
-        for name in [part.strip() for part in run_name.split("+")] if runs else []:
+        for name in [part.strip() for part in run_name.split("+")] if runs and run_name != "poisson" else []:
             if (knob_name := knob_of.get(name)) is None:
-                raise UserError(f"--compare: {name!r} is neither an SP schedule "
-                                f"({', '.join(SCHEDULE_PRESETS)}) nor a loss ({', '.join(LOSS_PRESETS)})")
+                raise UserError(f"--compare: {name!r} is neither an SP schedule ({', '.join(SCHEDULE_PRESETS)}), "
+                                f"a loss ({', '.join(LOSS_PRESETS)}) nor poisson")
             if knob_name in change:
                 raise UserError(f"--compare: {run_name!r} names two values of --{knob_name}")
             if knob_name in args:
@@ -1313,6 +1318,40 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
     print(f"wrote {out}/")
     return dict(field=field, mesh=mesh, log=log, metrics=metrics, train_seconds=seconds)
 
+def poisson_mesh(cloud: PointCloud, depth=8):
+    """Screened Poisson reconstruction (Kazhdan and Hoppe 2013) of the same points, by pymeshlab at
+    its default depth: the classical yardstick beside the neural field. Without normals MeshLab
+    estimates and orients them from 10 neighbours. Returns the mesh in the input's coordinates."""
+    import pymeshlab
+    import trimesh
+    given = {} if cloud.normals is None else dict(v_normals_matrix=cloud.normals.astype(np.float64))
+    meshes = pymeshlab.MeshSet()
+    meshes.add_mesh(pymeshlab.Mesh(vertex_matrix=cloud.points.astype(np.float64), **given))
+    if cloud.normals is None:
+        meshes.compute_normal_for_point_clouds()
+    meshes.generate_surface_reconstruction_screened_poisson(depth=depth)
+    mesh = meshes.current_mesh()
+    return trimesh.Trimesh(mesh.vertex_matrix() / cloud.scale + cloud.center, mesh.face_matrix(), process=False)
+
+def run_poisson(cloud: PointCloud, s: Settings, out, input_path):
+    """--compare poisson: poisson_mesh of the run's points, measured and drawn as a fit is."""
+    t0 = time.perf_counter()
+    mesh = poisson_mesh(cloud)
+    seconds = time.perf_counter() - t0
+    normals = "given" if cloud.normals is not None else "estimated by MeshLab"
+    print(f"screened Poisson (depth 8, normals {normals}) in {seconds:.1f} s: {len(mesh.faces)} faces")
+    writers = {"settings.json": lambda tmp: write_json(tmp, dict(input=str(input_path), method="screened Poisson",
+                                                                 depth=8, normals=normals, seed=s.seed)),
+               "mesh.ply": lambda tmp: mesh.export(tmp),
+               "preview.png": lambda tmp: render_preview(mesh, tmp, f"{Path(input_path).name}, screened Poisson",
+                                                         preview_up(s, input_path))}
+    metrics = None
+    if cloud.gt_mesh is not None:
+        metrics = dict(mesh_metrics(mesh, cloud.gt_mesh, s.samples), train_seconds=round(seconds, 1))
+        writers["metrics.json"] = lambda tmp: write_json(tmp, metrics)
+    write_outputs(Path(out), writers)
+    return dict(field=None, mesh=mesh, log=None, metrics=metrics, train_seconds=seconds)
+
 def run_folder(out, name, seed, seeds):
     """Where a run writes: out/NAME/ (out/ itself for the single run), and in it seedS/ with --seeds."""
     folder = Path(out) if name == "run" else Path(out) / name
@@ -1325,26 +1364,33 @@ def numbers(result):
 
 def median_seed(runs):
     """The seed whose run has the median Chamfer (without a ground truth, the median final loss)."""
-    measure = lambda seed: numbers(runs[seed]).get("chamfer", runs[seed]["log"][-1]["total"])
+    measure = lambda seed: numbers(runs[seed]).get("chamfer", (runs[seed]["log"] or [dict(total=0)])[-1]["total"])
     return sorted(runs, key=measure)[(len(runs) - 1) // 2]
 
 def compare(cloud: PointCloud, variants, out, input_path, seeds=None):
     """Run each variant (at each of `seeds`) into its run_folder, then tabulate and draw them side
     by side; over seeds each metric's median and range (also in metrics.json), and the median seed."""
+    first = next(iter(variants.values()))  # the variants share the data
+    # each seed's points, as its single run's: a mesh is sampled, and --input-noise drawn, with its seed
+    clouds = {seed: dataclasses.replace(load_input(input_path, dataclasses.replace(first, seed=seed)),
+                                        gt_mesh=cloud.gt_mesh) for seed in seeds} if seeds else {first.seed: cloud}
     results = {}
     for name, s in variants.items():
         results[name] = {}
-        for seed in seeds or [s.seed]:
+        for seed, points in clouds.items():
             print(f"--- {name}" + (f", seed {seed}" if seeds else ""))
-            folder = run_folder(out, name, seed, seeds)
-            results[name][seed] = run(cloud, dataclasses.replace(s, seed=seed), folder, input_path)
+            fit = run_poisson if name == "poisson" else run
+            results[name][seed] = fit(points, dataclasses.replace(s, seed=seed), run_folder(out, name, seed, seeds),
+                                      input_path)
+    if cloud.normals is None:  # Poisson's row says how it got its normals
+        results = {("poisson (normals estimated)" if k == "poisson" else k): v for k, v in results.items()}
     measured = {name: {metric: [numbers(r)[metric] for r in runs.values()]
                        for metric in numbers(next(iter(runs.values())))}
                 for name, runs in results.items()}  # {name: {metric: a value per seed}}
     table = compare_table(measured)
     middle = {(f"{name}, seed {median_seed(runs)}" if seeds else name): runs[median_seed(runs)]
               for name, runs in results.items()}
-    up = preview_up(next(iter(variants.values())), input_path)  # the variants share the input
+    up = preview_up(first, input_path)
     writers = {"compare.md": lambda tmp: Path(tmp).write_text(table),
                "compare.png": lambda tmp: plot_compare({k: r["mesh"] for k, r in middle.items()},
                                                        {k: r["log"] for k, r in middle.items()}, tmp, up)}
@@ -1364,7 +1410,8 @@ def main(argv=None):
         device = pick_device(s.device)
         t0 = time.perf_counter()
         cloud = load_input(input_path, s)
-        if cloud.normals is None and (w_normal := max(v.w_normal for v in variants.values())) > 0:
+        fits = [v for name, v in variants.items() if name != "poisson"]
+        if cloud.normals is None and (w_normal := max([v.w_normal for v in fits], default=0)) > 0:
             raise UserError(f"{input_path}: has no normals (3 columns), but the normal loss needs them "
                             f"(--w-normal {w_normal:g}): use --loss hotspot, or --w-normal 0")
         print(f"read {len(cloud.points)} points{' with normals' if cloud.normals is not None else ''}"

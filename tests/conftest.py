@@ -5,6 +5,9 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# settings for a whole run in about a second: 12 steps of a small field, a coarse mesh
+TINY = ["--iters", "12", "--batch", "300", "--levels", "3", "--log2-table", "10", "--finest-res", "32",
+        "--hidden", "16", "--resolution", "24", "--samples", "3000"]
 sys.path.insert(0, str(ROOT))
 
 

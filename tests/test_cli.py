@@ -1,6 +1,7 @@
 """The bad-input contract: one 'error:' line, exit status 2, no traceback, nothing written."""
 import dataclasses
 import errno
+import importlib.util
 import os
 import stat
 import subprocess
@@ -319,6 +320,14 @@ def test_the_paper_presets_noise_belongs_to_its_own_schedule():
     (hot,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--loss", "hotspot", "--noise",
                                 "constant"])[0].values()
     assert (hot.noise, hot.alpha, hot.sp_frac) == ("constant", 0.021, 0.25)
+
+
+def test_compare_poisson_without_pymeshlab_names_the_install(tmp_path, capsys, sphere_xyz, monkeypatch):
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "pymeshlab" else
+                        find_spec(name, *a))
+    expect_error(capsys, [str(sphere_xyz), "--compare", "poisson,exp", "--out", str(tmp_path / "o")],
+                 ["--compare poisson", "pip install pymeshlab"], tmp_path / "o")
 
 
 def test_the_report_preset_is_the_reports_setup_as_written():

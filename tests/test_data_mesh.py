@@ -1,5 +1,6 @@
 """Reading inputs, marching cubes and a short end-to-end fit."""
 import json
+from pathlib import Path
 
 import matplotlib.image
 import numpy as np
@@ -8,6 +9,7 @@ import torch
 import trimesh
 
 import sp_sdf
+from conftest import TINY
 
 
 def test_xyz_is_normalised_to_diagonal_1_9_at_the_origin(sphere_xyz):
@@ -209,11 +211,10 @@ def test_short_fit_of_a_sphere_overlays_the_input(sphere_xyz, tmp_path):
         assert min(image.shape[:2]) > 200 and image[..., :3].std() > 0.05
 
 
-TINY = ["--iters", "12", "--batch", "300", "--levels", "3", "--log2-table", "10",
-        "--finest-res", "32", "--hidden", "16", "--resolution", "24", "--samples", "3000"]
-
-
-def test_seeds_repeat_single_runs_and_give_median_and_range(sphere_xyz, tmp_path):
+def test_compare_writes_one_row_per_variant_and_seeds_repeat_single_runs(sphere_xyz, tmp_path, monkeypatch):
+    for picture in ("plot_losses", "plot_slice", "render_preview"):  # each run's own (tested above): empty files
+        monkeypatch.setattr(sp_sdf, picture, lambda data, path, *rest: Path(path).write_bytes(b""))
+    # NAME_gt.ply beside NAME.xyz is the ground truth, as in shapes/
     trimesh.creation.icosphere(4, 0.7).apply_translation([0.3, -0.2, 0.1]).export(tmp_path / "sphere_gt.ply")
     out = tmp_path / "seeds"
     sp_sdf.main([str(sphere_xyz), "--out", str(out), "--compare", "none,sine", "--seeds", "0,2,5", *TINY])
@@ -221,29 +222,18 @@ def test_seeds_repeat_single_runs_and_give_median_and_range(sphere_xyz, tmp_path
     # each seed's run is the single run with that --seed
     assert (out / "sine" / "seed2" / "mesh.ply").read_bytes() == (tmp_path / "one" / "mesh.ply").read_bytes()
     summary = json.loads((out / "metrics.json").read_text())
-    rows = {r.split("|")[1].strip(): r for r in (out / "compare.md").read_text().splitlines()[2:]}
+    rows = (out / "compare.md").read_text().strip().splitlines()
+    assert len(rows) == 2 + 2 and [r.split("|")[1].strip() for r in rows[2:]] == ["none", "sine"]
+    rows = {r.split("|")[1].strip(): r for r in rows[2:]}
     for variant in ("none", "sine"):
         chamfer = sorted(json.loads((out / variant / f"seed{k}" / "metrics.json").read_text())["chamfer"]
                          for k in (0, 2, 5))
+        assert all(0 < c < 0.5 for c in chamfer)  # (12 steps fit nothing yet)
         assert summary[variant]["chamfer"] == dict(median=chamfer[1], min=chamfer[0], max=chamfer[2],
                                                    seeds=summary[variant]["chamfer"]["seeds"])
         assert sorted(summary[variant]["chamfer"]["seeds"].values()) == chamfer
         assert rows[variant].split("|")[2].strip() == f"{chamfer[1]:.4g} ({chamfer[0]:.4g}-{chamfer[2]:.4g})"
+        assert (out / variant / "seed0" / "losses.csv").is_file()
     assert matplotlib.image.imread(out / "compare.png")[..., :3].std() > 0.05
-
-
-def test_compare_writes_one_row_per_variant(sphere_xyz, tmp_path):
-    tiny = TINY
-    out = tmp_path / "cmp"
-    # NAME_gt.ply beside NAME.xyz is the ground truth, as in shapes/
-    trimesh.creation.icosphere(4, 0.7).apply_translation([0.3, -0.2, 0.1]).export(tmp_path / "sphere_gt.ply")
-    sp_sdf.main([str(sphere_xyz), "--out", str(out), "--compare", "none,sine", *tiny])
-    rows = (out / "compare.md").read_text().strip().splitlines()
-    assert len(rows) == 2 + 2 and [r.split("|")[1].strip() for r in rows[2:]] == ["none", "sine"]
-    chamfer = [float(r.split("|")[2]) for r in rows[2:]]  # (12 steps fit nothing yet)
-    assert all(0 < c < 0.5 for c in chamfer)
-    for variant in ("none", "sine"):
-        assert (out / variant / "mesh.ply").is_file() and (out / variant / "losses.csv").is_file()
-    assert matplotlib.image.imread(out / "compare.png")[..., :3].std() > 0.05
-    alphas = [float(r.split(",")[2]) for r in (out / "none" / "losses.csv").read_text().splitlines()[1:]]
+    alphas = [float(r.split(",")[2]) for r in (out / "none" / "seed0" / "losses.csv").read_text().splitlines()[1:]]
     assert alphas == [0.0] * 12

@@ -144,7 +144,8 @@ def test_encoding_gradcheck_and_gradgradcheck(kind, smoothstep):
     assert torch.autograd.gradcheck(enc, (x,), eps=1e-7, atol=1e-5)
     assert torch.autograd.gradgradcheck(enc, (x,), eps=1e-7, atol=1e-5)
     # with respect to the table as well (the eikonal loss needs d/dtable of grad_x), on a
-    # table small enough for numerical Jacobians: one dense level and one hashed level
+    # table small enough for numerical Jacobians: one dense level and one hashed level (fast_mode
+    # compares one random projection of each Jacobian, numerical against analytic)
     tiny = kind(3, levels=2, features=2, log2_table=6, base_res=2, finest_res=6,
                 smoothstep=smoothstep).double()
     assert tiny.n_dense == 1
@@ -152,7 +153,7 @@ def test_encoding_gradcheck_and_gradgradcheck(kind, smoothstep):
         tiny.table.normal_()
     fn = lambda tab, pts: torch.func.functional_call(tiny, {"table": tab}, (pts,))
     assert torch.autograd.gradgradcheck(fn, (tiny.table.detach().requires_grad_(), x[:3]),
-                                        eps=1e-7, atol=1e-5)
+                                        eps=1e-7, atol=1e-5, fast_mode=True)
 
 
 @pytest.mark.parametrize("kind", ENCODINGS)

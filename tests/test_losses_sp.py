@@ -96,6 +96,7 @@ def test_hotspot_schedules_follow_the_official_config():
     assert all(sp_sdf.loss_weights(t, siren)["eikonal"] == 5.0 for t in (0, 0.5, 0.99))
 
 
+@pytest.mark.filterwarnings("ignore:Detected call of `lr_scheduler")  # the stand-in never steps
 def test_training_follows_the_schedules(monkeypatch):
     """train() hands each step the weights of its own fraction of training."""
     seen = []
