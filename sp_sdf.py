@@ -1044,9 +1044,10 @@ def render_preview(mesh, path, title="", up="z"):
     save_with_palette(buffer, path)
 
 def save_with_palette(png, path):
-    """The PNG `png` (a path or file) saved at `path` in 256 colours: the same to the eye, half the bytes."""
+    """The PNG `png` (a path or file) saved at `path` in 256 colours: the same to the eye, half the bytes
+    (an octree palette keeps a thin line's rare colour, which median cut merges away)."""
     from PIL import Image  # matplotlib's own dependency
-    image = Image.open(png).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
+    image = Image.open(png).convert("RGB").quantize(256, method=Image.Quantize.FASTOCTREE)
     image.save(path, "PNG", optimize=True)
 
 def preview_up(s: Settings, input_path):

@@ -23,6 +23,7 @@ report's meshes are not shipped: inputs missing from the data folder are skipped
 import argparse
 import json
 import multiprocessing
+import os
 import shlex
 import statistics
 import sys
@@ -56,20 +57,23 @@ def inputs(data):
     return found
 
 
-def fit(name, path, gt, options, seed, threads=None):
+def fit(name, path, gt, options, seed, normals=True, threads=None):
     """sp_sdf's whole run on one input (train, mesh, measure, draw) in a scratch folder; its
-    metrics, the volume against the ground truth's and the ground truth's pieces."""
+    metrics, the volume against the ground truth's and the ground truth's pieces. Options may be
+    `--compare poisson` (screened Poisson); normals=False drops the input's normals."""
     if threads:
         sp_sdf.torch.set_num_threads(threads)
     argv = [str(path), *shlex.split(options), *shlex.split(EXTRA.get(name, "")), "--seed", str(seed)]
-    s = sp_sdf.parse_args(argv)[0]["run"]
+    (method, s), = sp_sdf.parse_args(argv)[0].items()
     cloud = sp_sdf.load_input(str(path), s)
     cloud.gt_mesh = sp_sdf.read_mesh(Path(gt))
+    if not normals:
+        cloud.normals = None
     with tempfile.TemporaryDirectory() as out:
-        result = sp_sdf.run(cloud, s, out, path)
+        result = (sp_sdf.run_poisson if method == "poisson" else sp_sdf.run)(cloud, s, out, path)
     truth = cloud.gt_mesh.copy()
     truth.merge_vertices()  # OBJ files may repeat a vertex per face; components() needs them shared
-    return dict(result["metrics"], input=name, settings=options, seed=seed,
+    return dict(result["metrics"], input=name, settings=options, seed=seed, normals=normals,
                 volume=float(result["mesh"].volume / truth.volume), truth=sp_sdf.components(truth))
 
 
@@ -101,19 +105,28 @@ def main():
     args = parse_args(sys.argv[1:])
     wanted = {(name, options, seed): (name, path, gt, options, seed) for name, path, gt in inputs(args.data)
               if not args.only or name in args.only for options in args.settings for seed in args.seeds}
-    runs = [json.loads(line) for line in open(args.log)] if args.log and Path(args.log).is_file() else []
-    known = {(r["input"], r["settings"], r["seed"]): r for r in runs}
-    with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {k: pool.submit(fit, *task, threads=1 if args.jobs > 1 else None)
+    known = fit_all(wanted, args.jobs, args.log)
+    print_tables([known[k] for k in wanted], args.settings)  # in the order asked for
+
+
+def fit_all(wanted, jobs, log=None, key=lambda r: (r["input"], r["settings"], r["seed"])):
+    """{key: fit(*task)} for each {key: task} of `wanted`, `jobs` at a time, each run's
+    numbers appended to the file `log` as a JSON line; runs found in `log` are not run again."""
+    runs = [json.loads(line) for line in open(log)] if log and Path(log).is_file() else []
+    known = {key(r): r for r in runs}
+    if jobs > 1:  # one OpenMP thread per fit, asleep when idle: MeshLab's spin on the other fit's core
+        os.environ.update(OMP_NUM_THREADS="1", OMP_WAIT_POLICY="PASSIVE")
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {k: pool.submit(fit, *task, threads=1 if jobs > 1 else None)
                    for k, task in wanted.items() if k not in known}
         for k, future in futures.items():  # in order, so that the log reads as the table
             r = known[k] = future.result()
             print(f"--- {r['input']}, {label(r['settings'])}, seed {r['seed']}: Chamfer {r['chamfer']:.4g}, "
                   f"{r['components']} pieces", flush=True)
-            if args.log:
-                with open(args.log, "a") as f:
+            if log:
+                with open(log, "a") as f:
                     f.write(json.dumps(r) + "\n")
-    print_tables([known[k] for k in wanted], args.settings)  # in the order asked for
+    return known
 
 
 def print_tables(runs, settings):

@@ -321,3 +321,23 @@ def test_the_preview_stands_a_mesh_on_its_up_axis():
     s = sp_sdf.Settings()
     assert [sp_sdf.preview_up(s, f) for f in ("a.obj", "a.OBJ", "a.ply", "a.xyz")] == ["y", "y", "z", "z"]
     assert sp_sdf.preview_up(sp_sdf.Settings(up="x"), "a.obj") == "x"
+
+
+def test_the_palette_keeps_a_thin_lines_colour(tmp_path):
+    """A field in RdBu_r over most of the picture and a one-pixel limegreen curve (playground2d's
+    true curve): after save_with_palette, the curve's pixels are still limegreen."""
+    plt = sp_sdf.pyplot()
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=100)
+    x = np.linspace(-1, 1, 300)
+    ax.imshow(np.hypot(*np.meshgrid(x, x)) - 0.5, cmap="RdBu_r", extent=(-1, 1, -1, 1))
+    t = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(0.7 * np.cos(t), 0.7 * np.sin(t), color="limegreen", lw=1, ls="--")
+    fig.savefig(tmp_path / "rgb.png")
+    plt.close(fig)
+    sp_sdf.save_with_palette(tmp_path / "rgb.png", tmp_path / "palette.png")
+    green = np.array([50, 205, 50])
+    before, after = (np.asarray(matplotlib.image.imread(tmp_path / name))[..., :3] * 255
+                     for name in ("rgb.png", "palette.png"))
+    curve = np.abs(before - green).sum(-1) < 10
+    assert curve.sum() > 100
+    assert np.median(np.abs(after[curve] - green).sum(-1)) < 30
