@@ -667,6 +667,7 @@ def main(argv=None):
         if args.list:
             print("\n".join(f"{name:10s} {what}" for name, (what, _) in SHAPES.items()))
             return
+        sp_sdf.speed_up_cpu()
         if args.live:
             if not open_window():
                 raise sp_sdf.UserError("--live: no window can open here (no display, or no Tk, Qt or "

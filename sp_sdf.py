@@ -721,7 +721,6 @@ def training(cloud: PointCloud, s: Settings, field=None):
     """The training loop, a step at a time: after each step, yield the field and the step's log row
     (playground2d.py's live view draws between them)."""
     device = pick_device(s.device)
-    speed_up_cpu()
     torch.manual_seed(s.seed)
     dim = cloud.points.shape[1]  # 3, or 1 and 2 in playground2d.py
     field = (make_field(s, dim) if field is None else field).to(device)
@@ -783,9 +782,10 @@ def training_step(field, opt, points, normals, s: Settings, alpha, weights=None)
 # ----------------------------------------------------------------------------
 # Speed and memory: the CPU's C runtime set up for fast steps; settings too big for memory refused.
 def speed_up_cpu():
-    """Flush subnormal numbers to zero (far from the surface Softplus(beta=100) underflows into them,
-    which CPUs compute many times slower), and let glibc keep the memory a step frees for the next,
-    which allocates the same big arrays (fresh pages fault one by one)."""
+    """The command line's process set up for speed (train() leaves its caller's as it is): flush
+    subnormal numbers to zero (far from the surface Softplus(beta=100) underflows into them, which
+    CPUs compute many times slower), and let glibc keep the memory a step frees for the next, which
+    allocates the same big arrays (fresh pages fault one by one)."""
     torch.set_flush_denormal(True)
     try:
         mallopt = ctypes.CDLL("libc.so.6").mallopt
@@ -1432,6 +1432,7 @@ def main(argv=None):
             str(run_folder(Path(), v, seed, seeds) / file) for v in variants for seed in seeds or [None]
             for file in OUTPUT_FILES]
         out = prepare_out_dir(out, names, [input_path, gt])
+        speed_up_cpu()
         if single:
             run(cloud, s, out, input_path)
         else:

@@ -138,7 +138,7 @@ def bench_training(reps=5, steps=3):
 def compare_settings(changes, reps=5, steps=3):
     """sp_sdf's training step with the default settings and with `changes` to them,
     alternated in this process; returns the median ms/step of each."""
-    sp_sdf.speed_up_cpu()  # as sp_sdf.train() does
+    sp_sdf.speed_up_cpu()  # as sp_sdf.py's command line does
     default = sp_sdf.Settings(noise="exp")
     points, normals, alpha = creature_data(default)
 

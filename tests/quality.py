@@ -63,6 +63,7 @@ def fit(name, path, gt, options, seed, normals=True, threads=None):
     `--compare poisson` (screened Poisson); normals=False drops the input's normals."""
     if threads:
         sp_sdf.torch.set_num_threads(threads)
+    sp_sdf.speed_up_cpu()  # as the command line does
     argv = [str(path), *shlex.split(options), *shlex.split(EXTRA.get(name, "")), "--seed", str(seed)]
     (method, s), = sp_sdf.parse_args(argv)[0].items()
     cloud = sp_sdf.load_input(str(path), s)
