@@ -1322,7 +1322,8 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
 def poisson_mesh(cloud: PointCloud, depth=8):
     """Screened Poisson reconstruction (Kazhdan and Hoppe 2013) of the same points, by pymeshlab at
     its default depth: the classical yardstick beside the neural field. Without normals MeshLab
-    estimates and orients them from 10 neighbours. Returns the mesh in the input's coordinates."""
+    estimates and orients them from 10 neighbours, with no way to tell out from in: a surface that
+    comes back inside out (negative volume) is turned. Returns the mesh in the input's coordinates."""
     import pymeshlab
     import trimesh
     given = {} if cloud.normals is None else dict(v_normals_matrix=cloud.normals.astype(np.float64))
@@ -1332,7 +1333,10 @@ def poisson_mesh(cloud: PointCloud, depth=8):
         meshes.compute_normal_for_point_clouds()
     meshes.generate_surface_reconstruction_screened_poisson(depth=depth)
     mesh = meshes.current_mesh()
-    return trimesh.Trimesh(mesh.vertex_matrix() / cloud.scale + cloud.center, mesh.face_matrix(), process=False)
+    mesh = trimesh.Trimesh(mesh.vertex_matrix() / cloud.scale + cloud.center, mesh.face_matrix(), process=False)
+    if cloud.normals is None and mesh.volume < 0:
+        mesh.invert()
+    return mesh
 
 def run_poisson(cloud: PointCloud, s: Settings, out, input_path):
     """--compare poisson: poisson_mesh of the run's points, measured and drawn as a fit is."""

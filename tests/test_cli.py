@@ -374,10 +374,11 @@ def test_outputs_get_the_permissions_of_new_files_and_importing_changes_nothing(
 
 def test_training_leaves_the_callers_process_as_it_was():
     """train() does not flush the caller's subnormal numbers to zero (speed_up_cpu() does, asked for
-    by the command line): in a fresh process, 1e-310 > 0 after a fit, and not after speed_up_cpu()."""
-    script = ("import torch, sp_sdf; tiny = torch.tensor([1e-310], dtype=torch.float64); "
-              "s = sp_sdf.Settings(loss='hotspot', iters=2, batch=64, levels=2, log2_table=8, hidden=8, "
-              "device='cpu'); sp_sdf.train(sp_sdf.PointCloud(torch.rand(50, 3).numpy() - 0.5, None, 0, 1), s, "
-              "progress=False); print(bool(tiny * 1 > 0)); sp_sdf.speed_up_cpu(); print(bool(tiny * 1 > 0))")
-    r = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=True)
-    assert r.stdout.split() == ["True", "False"]
+    by the command line): 1e-310 > 0 still holds after a fit, and not after speed_up_cpu()."""
+    tiny = torch.tensor([1e-310], dtype=torch.float64)
+    torch.set_flush_denormal(False)  # as a fresh process (earlier tests ran the command line)
+    s = sp_sdf.Settings(loss="hotspot", iters=2, batch=64, levels=2, log2_table=8, hidden=8, device="cpu")
+    sp_sdf.train(sp_sdf.PointCloud(torch.rand(50, 3).numpy() - 0.5, None, 0, 1), s, progress=False)
+    assert bool(tiny * 1 > 0)
+    sp_sdf.speed_up_cpu()
+    assert not bool(tiny * 1 > 0)

@@ -14,6 +14,7 @@ import pytest
 import playground2d
 import quality
 import sp_sdf
+import versus_poisson
 from conftest import ROOT
 
 spec = importlib.util.spec_from_file_location("make_figures", ROOT / "figures" / "make_figures.py")
@@ -90,7 +91,8 @@ def test_every_command_parses(doc):
     found = commands(doc)
     assert found
     parsers = {"sp_sdf.py": sp_sdf.parse_args, "playground2d.py": playground2d.parse_args,
-               "figures/make_figures.py": make_figures.parse_args, "tests/quality.py": quality.parse_args}
+               "figures/make_figures.py": make_figures.parse_args, "tests/quality.py": quality.parse_args,
+               "tests/versus_poisson.py": versus_poisson.parse_args}
     for argv in found:
         if argv[1] == "-m" or argv[1] == "tests/bench.py":  # pytest; the benchmark has no options
             continue
