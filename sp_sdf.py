@@ -1319,7 +1319,9 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
     print(f"wrote {out}/")
     return dict(field=field, mesh=mesh, log=log, metrics=metrics, train_seconds=seconds)
 
-def poisson_mesh(cloud: PointCloud, depth=8):
+POISSON_DEPTH = 8  # pymeshlab's default: a 256^3 grid, as our meshing's
+
+def poisson_mesh(cloud: PointCloud, depth=POISSON_DEPTH):
     """Screened Poisson reconstruction (Kazhdan and Hoppe 2013) of the same points, by pymeshlab at
     its default depth: the classical yardstick beside the neural field. Without normals MeshLab
     estimates and orients them from 10 neighbours, with no way to tell out from in: a surface that
@@ -1344,9 +1346,9 @@ def run_poisson(cloud: PointCloud, s: Settings, out, input_path):
     mesh = poisson_mesh(cloud)
     seconds = time.perf_counter() - t0
     normals = "given" if cloud.normals is not None else "estimated by MeshLab"
-    print(f"screened Poisson (depth 8, normals {normals}) in {seconds:.1f} s: {len(mesh.faces)} faces")
+    print(f"screened Poisson (depth {POISSON_DEPTH}, normals {normals}) in {seconds:.1f} s: {len(mesh.faces)} faces")
     writers = {"settings.json": lambda tmp: write_json(tmp, dict(input=str(input_path), method="screened Poisson",
-                                                                 depth=8, normals=normals, seed=s.seed)),
+                                                                 depth=POISSON_DEPTH, normals=normals, seed=s.seed)),
                "mesh.ply": lambda tmp: mesh.export(tmp),
                "preview.png": lambda tmp: render_preview(mesh, tmp, f"{Path(input_path).name}, screened Poisson",
                                                          preview_up(s, input_path))}
@@ -1377,8 +1379,9 @@ def compare(cloud: PointCloud, variants, out, input_path, seeds=None):
     by side; over seeds each metric's median and range (also in metrics.json), and the median seed."""
     first = next(iter(variants.values()))  # the variants share the data
     # each seed's points, as its single run's: a mesh is sampled, and --input-noise drawn, with its seed
-    clouds = {seed: dataclasses.replace(load_input(input_path, dataclasses.replace(first, seed=seed)),
-                                        gt_mesh=cloud.gt_mesh) for seed in seeds} if seeds else {first.seed: cloud}
+    clouds = {seed: cloud if seed == first.seed else dataclasses.replace(
+        load_input(input_path, dataclasses.replace(first, seed=seed)), gt_mesh=cloud.gt_mesh)
+        for seed in seeds or [first.seed]}
     results = {}
     for name, s in variants.items():
         results[name] = {}

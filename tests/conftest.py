@@ -9,6 +9,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--iters", "12", "--batch", "300", "--levels", "3", "--log2-table", "10", "--finest-res", "32",
         "--hidden", "16", "--resolution", "24", "--samples", "3000"]
 sys.path.insert(0, str(ROOT))
+SPHERE_CENTRE, SPHERE_RADIUS = np.array([0.3, -0.2, 0.1]), 0.7  # sphere_xyz's
 
 
 @pytest.fixture
@@ -19,5 +20,5 @@ def sphere_xyz(tmp_path):
     n = rng.normal(size=(4000, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     path = tmp_path / "sphere.xyz"
-    np.savetxt(path, np.hstack([n * 0.7 + [0.3, -0.2, 0.1], n]), fmt="%.7f")
+    np.savetxt(path, np.hstack([n * SPHERE_RADIUS + SPHERE_CENTRE, n]), fmt="%.7f")
     return path

@@ -9,7 +9,7 @@ import torch
 import trimesh
 
 import sp_sdf
-from conftest import TINY
+from conftest import SPHERE_CENTRE, SPHERE_RADIUS, TINY
 
 
 def test_xyz_is_normalised_to_diagonal_1_9_at_the_origin(sphere_xyz):
@@ -215,7 +215,8 @@ def test_compare_writes_one_row_per_variant_and_seeds_repeat_single_runs(sphere_
     for picture in ("plot_losses", "plot_slice", "render_preview"):  # each run's own (tested above): empty files
         monkeypatch.setattr(sp_sdf, picture, lambda data, path, *rest: Path(path).write_bytes(b""))
     # NAME_gt.ply beside NAME.xyz is the ground truth, as in shapes/
-    trimesh.creation.icosphere(4, 0.7).apply_translation([0.3, -0.2, 0.1]).export(tmp_path / "sphere_gt.ply")
+    truth = trimesh.creation.icosphere(4, SPHERE_RADIUS).apply_translation(SPHERE_CENTRE)
+    truth.export(tmp_path / "sphere_gt.ply")
     out = tmp_path / "seeds"
     sp_sdf.main([str(sphere_xyz), "--out", str(out), "--compare", "none,sine", "--seeds", "0,2,5", *TINY])
     sp_sdf.main([str(sphere_xyz), "--out", str(tmp_path / "one"), "--noise", "sine", "--seed", "2", *TINY])

@@ -8,10 +8,9 @@ import pytest
 import trimesh
 
 import sp_sdf
-from conftest import TINY
+from conftest import SPHERE_CENTRE as CENTRE, SPHERE_RADIUS as RADIUS, TINY
 
 pytest.importorskip("pymeshlab")
-CENTRE, RADIUS = np.array([0.3, -0.2, 0.1]), 0.7  # conftest's sphere_xyz
 
 
 @pytest.mark.parametrize("given", [True, False], ids=["normals", "estimated normals"])
