@@ -110,7 +110,7 @@ class Settings:
     exp_floor: float = knob(0.01, "exp: alpha decays to this fraction of its start", gt=0, le=1)
     sine_cycles: float = knob(5.0, "sine: number of oscillations N_osc during the SP phase", ge=0)
     alpha_final: float = knob(0.0, "sine: alpha_final of the report's formula (diagonal fraction)", ge=0)
-    # the field; 2^16 table rows, not the official 2^19: as good in 500 steps (tutorial, 6), and cache-sized
+    # the field; 2^16 table rows, not the official 2^19: as good in 500 steps (tutorial, 7), and cache-sized
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
     log2_table: int = knob(16, "log2 of the hash-table rows per level (the official code: 19)", ge=4, le=24)
@@ -153,10 +153,10 @@ class Settings:
             raise ValueError(f"--finest-res must be >= --base-res ({self.base_res}), got {self.finest_res}")
 
 # The report's weights for (6); for (10) HotSpot's, with heat 40 (its 20 weighs two estimates of (9)),
-# eikonal 3 and no SP (tutorial, 7). The default is (6) with (9) for (5): (5) cannot move a false surface
+# eikonal 3 and no SP (tutorial, 6). The default is (6) with (9) for (5): (5) cannot move a false surface
 # (it pushes f from 0 on both sides), (9) can; beside (9) the eikonal weight grows tenfold once SP is over,
 # or f stays flat (|grad f| 0.5 to 0.6) by the surface. The table's rate: 1e-3 for (6), 3e-3 for (10)
-# (tutorial, 6).
+# (tutorial, 7).
 SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, noise="exp", lr_table=1e-3)
 HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
                  lambda_hold=0.2, off_gaussian=0.5)
@@ -169,7 +169,7 @@ LOSS_PRESETS = {
                     eikonal_hold=0.2, w_offsurface=0.0, noise="none", lr_table=3e-3),
 }
 # SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a third, so that
-# in 500 steps the MLP fits the coarse shape before the grid fits the details (tutorial, section 6).
+# in 500 steps the MLP fits the coarse shape before the grid fits the details (tutorial, section 7).
 SCHEDULE_PRESETS = {
     "none": dict(alpha=0.0, sp_frac=0.0),
     "exp": dict(alpha=0.2, sp_frac=0.5),

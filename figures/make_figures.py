@@ -15,9 +15,9 @@ go --jobs at a time (2), each in a process of its own; a run's numbers do not de
 runs beside it. Then, per experiment, one figure (each run's mesh and its total loss:
 sp_sdf's plot_compare) and two Markdown tables, its runs and the report's findings beside
 ours, written into tutorial.md between the markers <!-- table NAME --> and <!-- end --> from
-figures/results.json, which holds every number. The figures of the report's meshes go to
-out/tutorial/figures/, not into figures/: the meshes are not ours to distribute, and neither
-are pictures of them.
+figures/results.json, which holds every number. Every figure goes to figures/, those of our fits
+on the report's meshes too (the meshes, and points or meshes made from them, stay out of the
+repository: they are not ours to distribute).
 playground2d.py's tour runs beside the runs, its pictures copied into figures/ and its
 metrics split into the tutorial's 2D tables.
 
@@ -230,17 +230,12 @@ class Place:
         return Path(argv[argv.index("--out") + 1])
 
     def figure(self, name):
-        """Figures of shipped shapes go to figures/, those of the report's meshes elsewhere."""
-        return self.root / ("out/tutorial/figures" if needs_data(name) else "figures") / f"{name}.png"
+        return self.root / "figures" / f"{name}.png"
 
 
 def meshes_of(name):
     """The report's meshes ($DATA/...) that the experiment's commands read."""
     return sorted({m for c in EXPERIMENTS[name]["runs"].values() for m in re.findall(r"\$DATA/(\S+)", c)})
-
-
-def needs_data(name):
-    return bool(meshes_of(name))
 
 
 def stretched_creature(place):

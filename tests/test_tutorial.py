@@ -51,20 +51,17 @@ def place():
 
 @pytest.mark.parametrize("doc", DOCS)
 def test_every_picture_exists_and_is_small(doc):
-    """Pictures of the report's meshes are drawn on the reader's machine (out/tutorial/figures/,
-    not shipped); every other one is in figures/."""
-    of_meshes = {str(place().figure(name).relative_to(ROOT)) for name in make_figures.EXPERIMENTS
-                 if make_figures.needs_data(name)}
+    """Every picture is shipped in figures/, those of the report's meshes too; the tutorial shows
+    every experiment's figure."""
     paths = re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", read(doc))
     assert paths
     for path in paths:
-        if path in of_meshes:
-            continue
         assert (ROOT / path).is_file(), f"{doc} shows {path}, which does not exist"
         assert path.startswith("figures/") and path.endswith(".png"), path
         assert (ROOT / path).stat().st_size < 300_000, f"{path} is over 300 KB"
     if doc == "tutorial.md":
-        assert of_meshes <= set(paths), "the tutorial leaves out a figure of the report's meshes"
+        figures = {str(place().figure(name).relative_to(ROOT)) for name in make_figures.EXPERIMENTS}
+        assert figures <= set(paths), "the tutorial leaves out an experiment's figure"
 
 
 def test_every_shipped_figure_is_shown():
