@@ -9,11 +9,12 @@ Fits each input with each row of settings (by default: the defaults, `--noise no
 loss (6) `--loss siren`, and `--loss hotspot`, which does not use the normals) at each seed, as
 `python sp_sdf.py INPUT OPTIONS --seed S` would, and prints one Markdown row per run: Chamfer,
 Hausdorff and IoU against the ground truth, the volume against the ground truth's, the pieces
-(and the ground truth's), the training time. Then a short table, a row per input: each cell the
-median Chamfer over the seeds, (min-max), and the most pieces of any seed. `--jobs 2` runs two
-fits at a time, each on one thread: the same runs to rounding, in about 0.8 of the time.
-`--log FILE` appends each run's numbers to FILE as a JSON line and skips runs already there, so
-an interrupted hour resumes.
+and the ground truth's, as a mesh and on the grid (its exact SDF meshed as the fit's field is: a
+perfect field's pieces, where parts thinner than a cell break), the training time. Then a short
+table, a row per input: each cell the median Chamfer over the seeds, (min-max), and the most
+pieces of any seed. `--jobs 2` runs two fits at a time, each on one thread: the same runs to
+rounding, in about 0.8 of the time. `--log FILE` appends each run's numbers to FILE as a JSON
+line and skips runs already there, so an interrupted hour resumes.
 
 The shipped shapes come with their ground truth (shapes/NAME_gt.ply); a mesh input is its own,
 and `cow, 1 % noise` is the cow's points with the report's noisy-input Gaussian (Fig. 6). The
@@ -75,7 +76,34 @@ def fit(name, path, gt, options, seed, normals=True, threads=None):
     truth = cloud.gt_mesh.copy()
     truth.merge_vertices()  # OBJ files may repeat a vertex per face; components() needs them shared
     return dict(result["metrics"], input=name, settings=options, seed=seed, normals=normals,
-                volume=float(result["mesh"].volume / truth.volume), truth=sp_sdf.components(truth))
+                volume=float(result["mesh"].volume / truth.volume), truth=sp_sdf.components(truth),
+                truth_on_grid=pieces_on_grid(truth, cloud, s.resolution))
+
+
+class ExactSDF(sp_sdf.torch.nn.Module):
+    """A mesh's exact signed distance in a cloud's normalised box (libigl: the distance to the nearest
+    triangle, negative where the winding number is above 0.5), as a field that evaluate_grid() meshes."""
+
+    def __init__(self, mesh, cloud):
+        super().__init__()
+        self.on_cpu = sp_sdf.torch.nn.Parameter(sp_sdf.torch.zeros(0))  # evaluate_grid's device
+        self.vertices = (np.asarray(mesh.vertices, np.float64) - cloud.center) * cloud.scale
+        self.faces = np.asarray(mesh.faces, np.int64)
+
+    def forward(self, x):
+        import igl
+        p = x.double().numpy()
+        distance = np.sqrt(igl.point_mesh_squared_distance(p, self.vertices, self.faces)[0])
+        inside = igl.fast_winding_number(self.vertices, self.faces, p) > 0.5
+        return sp_sdf.torch.from_numpy(np.where(inside, -distance, distance)).float()
+
+
+def pieces_on_grid(mesh, cloud, resolution):
+    """The pieces of the mesh's exact SDF meshed as a fit's field is (the same box, grid and marching
+    cubes): what a perfect field gives at this resolution, where parts thinner than a cell break."""
+    with sp_sdf.torch.no_grad():
+        values = sp_sdf.evaluate_grid(ExactSDF(mesh, cloud), resolution, lipschitz=1.0, chunk=2 ** 18)
+    return sp_sdf.components(sp_sdf.extract_mesh(values, cloud))
 
 
 def parse_args(argv):
@@ -131,12 +159,13 @@ def fit_all(wanted, jobs, log=None, key=lambda r: (r["input"], r["settings"], r[
 
 
 def print_tables(runs, settings):
-    rows = ["| input | settings | seed | Chamfer | Hausdorff | IoU | volume | pieces (truth) | train s |",
+    rows = ["| input | settings | seed | Chamfer | Hausdorff | IoU | volume | pieces (truth, on the grid) "
+            "| train s |",
             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in runs:
         rows.append(f"| {r['input']} | {label(r['settings'])} | {r['seed']} | {r['chamfer']:.4g} | "
                     f"{r['hausdorff']:.4g} | {r['iou']:.4f} | {r['volume']:.3f} | {r['components']} "
-                    f"({r['truth']}) | {r['train_seconds']:.0f} |")
+                    f"({r['truth']}, {r.get('truth_on_grid', '?')}) | {r['train_seconds']:.0f} |")
     print("\n".join(rows))
     print("\nChamfer: median (min-max) over the seeds, and the most pieces:\n")
     names = list(dict.fromkeys(r["input"] for r in runs))
@@ -153,7 +182,10 @@ def print_tables(runs, settings):
             median, spread = number(statistics.median(chamfer)), f"{number(chamfer[0])}-{number(chamfer[-1])}"
             cells.append(f"{median} ({spread}), {max(r['components'] for r in mine)}")
         truth = next(r["truth"] for r in runs if r["input"] == name)
-        print(f"| {name} ({truth}) | " + " | ".join(cells) + " |")
+        on_grid = sorted({r["truth_on_grid"] for r in runs if r["input"] == name and "truth_on_grid" in r})
+        grid = "-".join(str(n) for n in dict.fromkeys([on_grid[0], on_grid[-1]])) if on_grid else ""
+        grid = grid and f"; {grid} on the grid"
+        print(f"| {name} ({truth}{grid}) | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

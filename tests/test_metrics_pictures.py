@@ -163,6 +163,30 @@ def test_components_counts_pieces_not_vertices():
     assert sp_sdf.components(lone_vertex) == 2
 
 
+def test_the_exact_sdf_on_the_grid_is_a_spheres_and_breaks_what_is_thinner_than_a_cell():
+    """tests/quality.py's perfect field of a mesh in original coordinates: libigl's distance with the
+    winding number's sign, in the cloud's normalised box, against |x - c| - r; and its pieces on a
+    64^3 grid of the box (spacing 0.032): two balls are two pieces, and a slab 0.01 thick between
+    grid planes has no grid point inside, so no piece."""
+    import quality
+    cloud = sp_sdf.PointCloud(np.zeros((1, 3), np.float32), None, np.array([5.0, -2.0, 1.0]), 0.5)
+    original = lambda mesh: mesh.apply_scale(1 / cloud.scale).apply_translation(cloud.center)  # noqa: E731
+    ball = original(sphere(center=(0.3, 0.1, 0.0), radius=0.4, subdivisions=5))
+    x = np.random.default_rng(0).uniform(-1, 1, (2000, 3))
+    exact = np.linalg.norm(x - (0.3, 0.1, 0.0), axis=1) - 0.4
+    with sp_sdf.torch.no_grad():
+        f = quality.ExactSDF(ball, cloud)(sp_sdf.torch.from_numpy(x)).numpy()
+    assert np.abs(f - exact).max() < 2e-4  # the icosphere's flat faces sag by r (1 - cos) < 1e-4
+    two = original(trimesh.util.concatenate([sphere(center=(-0.5, 0, 0), radius=0.3, subdivisions=3),
+                                             sphere(center=(0.5, 0, 0), radius=0.3, subdivisions=3)]))
+    assert quality.pieces_on_grid(two, cloud, 64) == 2
+    z = -1 + 2 / 63 * 30.5  # halfway between two grid planes
+    slab = original(trimesh.creation.box((1.0, 1.0, 0.01), trimesh.transformations.translation_matrix((0, 0, z))))
+    with pytest.raises(sp_sdf.UserError, match="no zero crossing"):  # nothing of it is on the grid
+        quality.pieces_on_grid(slab, cloud, 64)
+    assert quality.pieces_on_grid(trimesh.util.concatenate([two, slab]), cloud, 64) == 2
+
+
 # ----------------------------------------------------------------------------
 # Pictures
 
