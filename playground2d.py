@@ -433,7 +433,7 @@ def metrics_table(rows):
 # The live view (--live): one fit, drawn while it trains, its knobs as widgets.
 
 LIVE_SHAPES = (*SHAPES, "line")  # line: Fig. 1's S = {-1, +1}, from PyTorch's random layers
-LIVE_LOSSES, LIVE_NOISES = ("siren", "siren-heat", "hotspot"), ("none", "exp", "constant", "sine")
+LIVE_LOSSES, LIVE_NOISES = ("siren", "siren-heat", "hotspot"), tuple(sp_sdf.SCHEDULES)
 LIVE_BOXES = ("w_surface", "w_normal", "w_eikonal", "w_offsurface", "w_heat", "alpha", "sp_frac", "iters",
               "seed")
 LIVE_START = dict(shape="star", loss="siren", noise="exp", iters=500, seed=0)

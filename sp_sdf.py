@@ -10,6 +10,10 @@ the optimisation of a sharp field into that of a blurred one. Marching cubes ext
 Equation numbers (2)-(15) refer to the report this project reimplements ("Stochastic
 Preconditioning for Neural Field Optimization: An Experimental Study").
 
+Part one is the method, the plain way, in the order it runs: settings, encoding, field, losses, SP,
+training, meshing. Part two is the workbench around it: the same field computed faster, input
+files, memory, metrics, pictures, outputs and the command line.
+
     python sp_sdf.py                            # fit a shipped shape (shapes/)
     python sp_sdf.py bunny.xyz --noise sine     # SIREN-format x y z nx ny nz
     python sp_sdf.py mesh.obj --loss hotspot    # a mesh is sampled into points
@@ -51,7 +55,9 @@ import torch.nn.functional as F
 DEFAULT_INPUT = Path(__file__).resolve().parent / "shapes" / "creature.xyz"
 DIAGONAL = 1.9  # inputs are scaled so that their bounding-box diagonal is this long
 
-# ----------------------------------------------------------------------------
+# ============================================================================
+# Part one, the method: settings, the hash encoding, the field, the losses, SP, training, meshing.
+# ============================================================================
 # Settings: every knob of the method, with its reason. The CLI is made from it.
 def knob(default, help, choices=None, ge=None, gt=None, le=None):
     """A settings field: its default, a help text, and the values that make sense."""
@@ -65,7 +71,7 @@ class Settings:
     chunk: int = knob(2 ** 15, "points evaluated at once: memory grows with this, not with --batch", ge=1)
     # the official code's 1e-4 suits its 8000 steps of 250k points
     lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
-    lr_table: float | None = knob(None, "the hash table's Adam learning rate [hotspot 3e-3, else 1e-3]", gt=0)
+    lr_table: float | None = knob(None, "the hash table's Adam learning rate", gt=0)
     # a constant rate leaves Adam's last steps, noise and all, in the surface as grain: let it settle
     lr_decay: float = knob(0.4, "share of training, at the end, over which both learning rates fall along a "
                                 "half cosine to --lr-floor times their start (0: constant)", ge=0, le=1)
@@ -73,44 +79,41 @@ class Settings:
     seed: int = knob(0, "random seed: the same seed repeats a run on the same machine, to rounding",
                      ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
-    # losses (6) and (10); a None is filled in by LOSS_PRESETS or SCHEDULE_PRESETS
+    # losses (6) and (10); a None here or in lr_table is filled in by the loss's preset (LOSS_PRESETS, below)
     loss: str = knob("siren-heat", "siren-heat: (6) with the heat loss (9) as the off-surface loss (5); "
-                     "siren: (6); hotspot: (10), without normals", choices=("siren-heat", "siren", "hotspot"))
-    w_surface: float | None = knob(None, "weight of the surface loss (2) [hotspot 350, else 3e3]", ge=0)
-    w_normal: float | None = knob(None, "weight of the normal loss (3) [hotspot 0, else 1e2]", ge=0)
-    w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first [hotspot 3, else 5]", ge=0)
-    w_offsurface: float | None = knob(None, "weight of the off-surface loss (5) [siren 1e2, else 0]", ge=0)
-    w_heat: float | None = knob(None, "weight of the heat loss (9) at first [siren 0, else 40]", ge=0)
+                     "siren: (6); hotspot: (10), without normals")
+    w_surface: float | None = knob(None, "weight of the surface loss (2)", ge=0)
+    w_normal: float | None = knob(None, "weight of the normal loss (3)", ge=0)
+    w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first", ge=0)
+    w_offsurface: float | None = knob(None, "weight of the off-surface loss (5)", ge=0)
+    w_heat: float | None = knob(None, "weight of the heat loss (9) at first", ge=0)
     normal_form: str = knob("cos", "the normal loss (3) as 1 - cos(grad f, n), the official code's, or as "
                                    "1 - grad f . n, the report's formula", choices=("cos", "dot"))
     eikonal_form: str = knob("abs", "the eikonal loss (4) as | |grad f| - 1 |, the report's, or its square, "
                                     "the official code's", choices=("abs", "square"))
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
-    heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first [siren 15, else 3]", gt=0)
+    heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first", gt=0)
     # HotSpot's schedules (ramp): a small lambda clears far false surfaces; growing, it tends to the SDF (15)
-    eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first [siren 1, else 10]", gt=0)
-    eikonal_hold: float | None = knob(None, "... held for this share [siren 1, hotspot 0.2, else 0.5]", ge=0,
-                                      le=1)
-    heat_ramp: float | None = knob(None, "heat weight at the end / at first [siren 1, else 0.1]", gt=0)
-    heat_hold: float | None = knob(None, "... held for this share [siren 1, else 0.8]", ge=0, le=1)
-    lambda_ramp: float | None = knob(None, "lambda at the end / at first [siren 1, else 10]", gt=0)
-    lambda_hold: float | None = knob(None, "... held for this share [siren 1, else 0.2]", ge=0, le=1)
+    eikonal_ramp: float | None = knob(None, "eikonal weight at the end / at first", gt=0)
+    eikonal_hold: float | None = knob(None, "... held for this share", ge=0, le=1)
+    heat_ramp: float | None = knob(None, "heat weight at the end / at first", gt=0)
+    heat_hold: float | None = knob(None, "... held for this share", ge=0, le=1)
+    lambda_ramp: float | None = knob(None, "lambda at the end / at first", gt=0)
+    lambda_hold: float | None = knob(None, "... held for this share", ge=0, le=1)
     # HotSpot's off-surface samples: half where the shape is, weighted so that the heat term estimates (9)
     off_gaussian: float | None = knob(None, "fraction of the off-surface points from N(0, off_sigma^2 I) "
-                                            "(the rest uniform) [siren 0, else 0.5]", ge=0, le=1)
+                                            "(the rest uniform)", ge=0, le=1)
     off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis", gt=0, le=2)
     importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density")
-    # stochastic preconditioning
-    noise: str | None = knob(None, "SP schedule of alpha [hotspot none, else exp]",
-                             choices=("none", "exp", "constant", "sine"))
-    alpha: float | None = knob(None, "SP noise standard deviation at the start, a fraction of the diagonal "
-                                     "[exp 0.2, constant 0.02, sine 0.4]", ge=0)
-    sp_frac: float | None = knob(None, "fraction of training with SP noise, after which alpha is 0 "
-                                       "[exp 0.5, constant 1/3, sine 0.5]", ge=0, le=1)
+    # stochastic preconditioning: noise names an entry of SCHEDULES (below, with SP), which fills alpha and
+    # sp_frac where they are None
+    noise: str | None = knob(None, "SP schedule of alpha")
+    alpha: float | None = knob(None, "SP noise standard deviation at the start, a fraction of the diagonal", ge=0)
+    sp_frac: float | None = knob(None, "fraction of training with SP noise, after which alpha is 0", ge=0, le=1)
     exp_floor: float = knob(0.01, "exp: alpha decays to this fraction of its start", gt=0, le=1)
     sine_cycles: float = knob(5.0, "sine: number of oscillations N_osc during the SP phase", ge=0)
     alpha_final: float = knob(0.0, "sine: alpha_final of the report's formula (diagonal fraction)", ge=0)
-    # the field; 2^16 table rows, not the official 2^19: as good in 500 steps (tutorial, 7), and cache-sized
+    # the field; 2^16 table rows, not the official 2^19: a step 1.4 times faster, for a few more specks (README)
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
     log2_table: int = knob(16, "log2 of the hash-table rows per level (the official code: 19)", ge=4, le=24)
@@ -138,13 +141,14 @@ class Settings:
     samples: int = knob(100_000, "points sampled for each metric", ge=1, le=10_000_000)
 
     def __post_init__(self):
-        for chooser, presets in (("loss", LOSS_PRESETS), ("noise", SCHEDULE_PRESETS)):
-            check_knob(self.__dataclass_fields__[chooser], getattr(self, chooser))
-            for name, value in presets[getattr(self, chooser)].items():
-                if getattr(self, name) is None:  # fill in what the user left open
+        for chooser, table in PRESET_TABLES.items():  # the loss first: it names the schedule
+            if (choice := getattr(self, chooser)) not in table:
+                raise ValueError(f"--{chooser} must be one of {', '.join(table)}, got {choice!r}")
+            for name, value in table[choice].items():
+                if name != "alpha_at" and getattr(self, name) is None:  # a knob the user left open
                     setattr(self, name, value)
         for f in dataclasses.fields(self):
-            check_knob(f, getattr(self, f.name))
+            check_knob(f, getattr(self, f.name))  # its range or choices (part two, the command line)
         if self.skip == 1 or self.skip > self.layers:
             raise ValueError(f"--skip must be 0 or between 2 and --layers ({self.layers}), got {self.skip}")
         if not any(getattr(self, "w_" + name) > 0 for name in LOSS_TERMS):
@@ -156,55 +160,21 @@ class Settings:
 # eikonal 3 and no SP (tutorial, 6). The default is (6) with (9) for (5): (5) cannot move a false surface
 # (it pushes f from 0 on both sides), (9) can; beside (9) the eikonal weight grows tenfold once SP is over,
 # or f stays flat (|grad f| 0.5 to 0.6) by the surface. The table's rate: 1e-3 for (6), 3e-3 for (10)
-# (tutorial, 7).
-SIREN_PART = dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, noise="exp", lr_table=1e-3)
-HEAT_PART = dict(w_heat=40.0, heat_lambda=3.0, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
-                 lambda_hold=0.2, off_gaussian=0.5)
+# (tutorial, 7). The ramps and holds are loss_weights' schedules.
 LOSS_PRESETS = {
-    "siren-heat": dict(**SIREN_PART, **HEAT_PART, w_offsurface=0.0, eikonal_ramp=10.0, eikonal_hold=0.5),
-    "siren": dict(**SIREN_PART, eikonal_ramp=1.0, eikonal_hold=1.0, w_offsurface=1e2, w_heat=0.0,
-                  heat_lambda=15.0, heat_ramp=1.0, heat_hold=1.0, lambda_ramp=1.0, lambda_hold=1.0,
-                  off_gaussian=0.0),
-    "hotspot": dict(**HEAT_PART, w_surface=350.0, w_normal=0.0, w_eikonal=3.0, eikonal_ramp=10.0,
-                    eikonal_hold=0.2, w_offsurface=0.0, noise="none", lr_table=3e-3),
+    "siren-heat": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=0.0, w_heat=40.0, heat_lambda=3.0,
+                       eikonal_ramp=10.0, eikonal_hold=0.5, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
+                       lambda_hold=0.2, off_gaussian=0.5, noise="exp", lr_table=1e-3),
+    "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0, heat_lambda=15.0,
+                  eikonal_ramp=1.0, eikonal_hold=1.0, heat_ramp=1.0, heat_hold=1.0, lambda_ramp=1.0,
+                  lambda_hold=1.0, off_gaussian=0.0, noise="exp", lr_table=1e-3),
+    "hotspot": dict(w_surface=350.0, w_normal=0.0, w_eikonal=3.0, w_offsurface=0.0, w_heat=40.0, heat_lambda=3.0,
+                    eikonal_ramp=10.0, eikonal_hold=0.2, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
+                    lambda_hold=0.2, off_gaussian=0.5, noise="none", lr_table=3e-3),
 }
-# SP schedules. exp: 20 % of the diagonal over the first half, not the report's 2 % over a third, so that
-# in 500 steps the MLP fits the coarse shape before the grid fits the details (tutorial, section 7).
-SCHEDULE_PRESETS = {
-    "none": dict(alpha=0.0, sp_frac=0.0),
-    "exp": dict(alpha=0.2, sp_frac=0.5),
-    "constant": dict(alpha=0.02, sp_frac=1 / 3),
-    "sine": dict(alpha=0.4, sp_frac=0.5),
-}
-# --preset: report, the report's setup as written (loss (6), SP exp from 2 % over the first third, 500
-# steps; rates constant, as in the official code it ran); paper, the official code's whole GPU setup, its
-# loss (6) with the eikonal term squared and weighted 50, SP: alpha 0.02 of its [0, 1] cube (2.1 % of the
-# diagonal) over the first quarter. Its loss's and schedule's knobs apply where a run keeps them.
-PRESETS = {
-    "cpu": {},
-    "report": dict(loss="siren", noise="exp", alpha=0.02, sp_frac=1 / 3, iters=500, lr_decay=0.0),
-    "paper": dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
-                  lr_decay=0.0, log2_table=19, weight_norm=True, loss="siren", w_eikonal=50.0,
-                  eikonal_form="square", noise="constant", alpha=0.021, sp_frac=0.25),
-}
-PRESET_GROUPS = dict(loss=("loss", "w_eikonal", "eikonal_form"), noise=("noise", "alpha", "sp_frac"))
-
-def check_knob(f, value):
-    """Raise ValueError naming the option if `value` is not one the knob allows."""
-    m, opt = f.metadata, "--" + f.name.replace("_", "-")
-    if m["choices"] and value not in m["choices"]:
-        raise ValueError(f"{opt} must be one of {', '.join(m['choices'])}, got {value!r}")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ValueError(f"{opt} must be a finite number, got {value}")
-    for key, sign, holds in (("ge", ">=", operator.ge), ("gt", ">", operator.gt), ("le", "<=", operator.le)):
-        if m[key] is not None and not holds(value, m[key]):
-            raise ValueError(f"{opt} must be {sign} {m[key]:.12g}, got {value:.12g}")
 
 # ----------------------------------------------------------------------------
-# Data: an oriented point cloud, normalised to the box of diagonal 1.9 at the origin.
-class UserError(Exception):
-    """A mistake in the user's input: reported as one 'error:' line, exit status 2."""
-
+# Data: an oriented point cloud, normalised to the box of diagonal 1.9 at the origin (load_input, part two).
 @dataclasses.dataclass
 class PointCloud:
     points: np.ndarray          # (N, 3) float32, normalised coordinates
@@ -212,100 +182,6 @@ class PointCloud:
     center: np.ndarray          # original = normalised / scale + center
     scale: float
     gt_mesh: object = None      # a trimesh.Trimesh in original coordinates, when known
-
-MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
-
-def load_input(path, s: Settings) -> PointCloud:
-    """Read an .xyz point cloud or sample a mesh; check it; normalise it."""
-    path, suffix, gt = Path(path), Path(path).suffix.lower(), None
-    if not path.is_file():
-        raise UserError(f"{path}: {'is a folder, not a file' if path.is_dir() else 'no such file'}")
-    if suffix == ".xyz":
-        points, normals = read_xyz(path)
-    elif suffix in MESH_SUFFIXES:
-        gt = read_mesh(path)
-        points, normals = sample_mesh(gt, s.mesh_points, s.seed, s.drop_inner)
-        if len(points) == 0:
-            raise UserError(f"{path}: every sampled point has the mesh's solid on both sides "
-                            f"(--no-drop-inner keeps them)")
-    else:
-        raise UserError(f"{path}: unsupported extension {path.suffix!r} "
-                        f"(expected .xyz or a mesh: {' '.join(MESH_SUFFIXES)})")
-    lo, hi = points.min(0), points.max(0)
-    with np.errstate(over="ignore"):  # an overflow is reported as an error just below
-        extent = np.linalg.norm(hi - lo)
-    if not np.isfinite(extent):
-        raise UserError(f"{path}: coordinates too large to scale (up to {np.abs(points).max():g})")
-    if extent < 1e-9 * max(1.0, np.abs(points).max()):
-        raise UserError(f"{path}: all {len(points)} points are at the same place")
-    center, scale = (lo + hi) / 2, DIAGONAL / extent
-    points = (points - center) * scale
-    if s.input_noise > 0:  # the report's noisy-input experiment
-        points = points + np.random.default_rng(s.seed).normal(0.0, s.input_noise * DIAGONAL, points.shape)
-    return PointCloud(points.astype(np.float32), normals, center, float(scale), gt)
-
-def read_xyz(path):
-    """Parse 'x y z [nx ny nz]' lines; return points (N, 3) and unit normals or None."""
-    try:
-        with warnings.catch_warnings():  # numpy warns on an empty file; we say it below
-            warnings.simplefilter("ignore")
-            data = np.loadtxt(path, dtype=np.float64, ndmin=2)
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not a text file")
-    except OSError as e:
-        raise UserError(f"{path}: cannot be read ({e.strerror})")
-    except ValueError:  # numpy's message is vague: find the line ourselves
-        raise UserError(first_bad_line(path))
-    if data.size == 0:
-        raise UserError(f"{path}: empty file (expected lines 'x y z' or 'x y z nx ny nz')")
-    width, length = data.shape[1], np.linalg.norm(data[:, 3:], axis=1, keepdims=True)  # of the normals
-    if width not in (3, 6) or not np.isfinite(data).all() or (width == 6 and length.min() < 1e-12):
-        raise UserError(first_bad_line(path))  # which names the line
-    return data[:, :3], (data[:, 3:] / length).astype(np.float32) if width == 6 else None  # re-normalised
-
-def first_bad_line(path):
-    """The error naming the first line that is not 3 or 6 finite numbers or has a zero normal
-    (blank lines and # comments skipped, as np.loadtxt does)."""
-    width = None
-    with open(path, errors="replace") as lines:
-        for number, line in enumerate(lines, 1):
-            if not (fields := line.split("#")[0].split()):
-                continue
-            width, where, text = width or len(fields), f"{path}: line {number}:", " ".join(fields)[:60]
-            if len(fields) != width or width not in (3, 6):
-                return f"{where} expected {width if width in (3, 6) else '3 or 6'} numbers, got {len(fields)}"
-            try:
-                values = [float(v) for v in fields]
-            except ValueError:
-                return f"{where} not a number: {text!r}"
-            if not all(math.isfinite(v) for v in values):
-                return f"{where} NaN or infinite value: {text!r}"
-            if width == 6 and math.hypot(*values[3:]) < 1e-12:
-                return f"{where} zero-length normal"
-    return f"{path}: cannot be read as 'x y z [nx ny nz]' lines"
-
-def read_mesh(path):
-    import trimesh
-    try:
-        mesh = trimesh.load(path, force="mesh", process=False)
-    except Exception as e:  # trimesh raises many kinds for a broken file
-        raise UserError(f"{path}: cannot be read as a mesh ({type(e).__name__}: {e})")
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or mesh.area <= 0:
-        raise UserError(f"{path}: the mesh has no faces with area")
-    if not np.isfinite(mesh.vertices).all():
-        raise UserError(f"{path}: the mesh has NaN or infinite vertices")
-    return mesh
-
-def sample_mesh(mesh, n, seed, drop_inner=True):
-    """n points uniformly on the surface with their faces' outward normals; with drop_inner, less
-    those with the solid on both sides (winding number [5] > 0.5 a hair along the normal)."""
-    import trimesh
-    points, face = trimesh.sample.sample_surface(mesh, n, seed=seed)
-    normals = mesh.face_normals[face]
-    if drop_inner:
-        keep = ~inside(mesh, points + 1e-5 * np.linalg.norm(mesh.extents) * normals)
-        points, normals = points[keep], normals[keep]
-    return np.asarray(points), normals.astype(np.float32)
 
 # ----------------------------------------------------------------------------
 # Hash encoding [2]: features of x, interpolated from grids of 16 resolutions.
@@ -422,7 +298,275 @@ class SDFField(nn.Module):
             (grad,) = torch.autograd.grad(f.sum(), x, create_graph=True)
         return f, grad
 
+def make_field(s: Settings, dim=3):
+    """The field that Settings.fast chooses, untrained: SDFField, or FastSDFField (part two), the
+    same computation, faster."""
+    return (FastSDFField if s.fast else SDFField)(s, dim)
+
 # ----------------------------------------------------------------------------
+# Losses: each term is a Monte-Carlo estimate of the report's integral.
+def surface_loss(f_surface):
+    """(2): the field vanishes on the surface samples."""
+    return f_surface.abs().mean()
+
+def normal_loss(grad_surface, normals, form="cos"):
+    """(3): the gradient points along the normal. By default the cosine, as SIREN does, so that this
+    term sets the direction and leaves the length to (4); "dot" is (3) as written."""
+    if form == "dot":
+        return (1 - (grad_surface * normals).sum(-1)).mean()
+    return (1 - F.cosine_similarity(grad_surface, normals, dim=-1)).mean()
+
+def eikonal_loss(grad, form="abs"):
+    """(4): |grad f| = 1 everywhere, the residual's absolute value as in the report, or with "square"
+    its square, as the official SP code."""
+    residual = grad.norm(dim=-1) - 1
+    return (residual.abs() if form == "abs" else residual.pow(2)).mean()
+
+def offsurface_loss(f_off, gamma):
+    """(5): penalise small |f| away from the surface: no spurious zero level sets."""
+    return torch.exp(-gamma * f_off.abs()).mean()
+
+def heat_loss(f_off, grad_off, lam, weight=None):
+    """(9): HotSpot's heat energy, an integral over the box [-1, 1]^dim: the mean over the samples
+    (weighted by their importance weights, offsurface_points) times the box's volume. Its minimiser
+    h = exp(-lambda |f|) solves the screened Poisson equation (11), which tends to the eikonal
+    equation (15) as lambda grows; unlike (4) alone it rules out fields that fold back to zero."""
+    heat = 0.5 * torch.exp(-2 * lam * f_off.abs()) * (grad_off.pow(2).sum(-1) + 1)
+    return (heat if weight is None else heat * weight).mean() * 2 ** grad_off.shape[-1]
+
+LOSS_TERMS = ("surface", "normal", "eikonal", "offsurface", "heat")
+
+def ramp(t, start, factor, hold):
+    """HotSpot's schedule at the fraction t of training: `start` until t = hold, then linear to
+    factor * start at t = 1."""
+    return start if t <= hold else start * (1 + (factor - 1) * (t - hold) / (1 - hold))
+
+def loss_weights(t, s: Settings):
+    """Each term's weight, and the heat loss's lambda, at the fraction t of training (ramp)."""
+    weights = {name: getattr(s, "w_" + name) for name in LOSS_TERMS}
+    weights["eikonal"] = ramp(t, s.w_eikonal, s.eikonal_ramp, s.eikonal_hold)
+    weights["heat"] = ramp(t, s.w_heat, s.heat_ramp, s.heat_hold)
+    weights["lambda"] = ramp(t, s.heat_lambda, s.lambda_ramp, s.lambda_hold)
+    return weights
+
+def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=None, importance=None):
+    """The terms of the loss w_surface (2) + w_normal (3) + w_eikonal (4) + w_offsurface (5) + w_heat (9):
+    (6) with w_heat = 0, the default with w_offsurface = 0, (10) with w_normal = w_offsurface = 0; a term
+    of weight 0 is left out. `weights`: loss_weights at this step (default the start). The first n_surface
+    rows of f and grad are surface samples, the rest off-surface ones (with the heat term's `importance`
+    weights). In a chunk of a batch of `batch` + `batch` points a term counts by the chunk's share of its
+    points, so that the chunks add up."""
+    w = weights or loss_weights(0.0, s)
+    share = lambda n, of=1: 1.0 if batch is None else n / (of * batch)  # the chunk's part of the term's points
+    on, off = slice(None, n_surface), slice(n_surface, None)
+    n_off, terms = len(f) - n_surface, {}
+    if w["surface"] > 0 and n_surface:
+        terms["surface"] = w["surface"] * share(n_surface) * surface_loss(f[on])
+    if w["normal"] > 0 and n_surface:
+        terms["normal"] = w["normal"] * share(n_surface) * normal_loss(grad[on], normals, s.normal_form)
+    if w["eikonal"] > 0:  # on every sample
+        terms["eikonal"] = w["eikonal"] * share(len(f), 2) * eikonal_loss(grad, s.eikonal_form)
+    if w["offsurface"] > 0 and n_off:
+        terms["offsurface"] = w["offsurface"] * share(n_off) * offsurface_loss(f[off], s.gamma)
+    if w["heat"] > 0 and n_off:
+        terms["heat"] = w["heat"] * share(n_off) * heat_loss(f[off], grad[off], w["lambda"], importance)
+    return terms
+
+def offsurface_points(n, dim, s: Settings, device):
+    """n off-surface points in the box [-1, 1]^dim, a fraction s.off_gaussian from N(0, off_sigma^2 I)
+    cut to the box, the rest uniform; and their importance weights, the uniform density over the
+    mixture's, so that a weighted mean estimates the mean over the box."""
+    n_gauss = round(n * s.off_gaussian)
+    x = torch.cat([torch.rand(n - n_gauss, dim, device=device) * 2 - 1,
+                   torch.randn(n_gauss, dim, device=device) * s.off_sigma])
+    while (out := x.abs().amax(1) > 1).any():  # only the Gaussian's can fall out
+        x[out] = torch.randn(int(out.sum()), dim, device=device) * s.off_sigma
+    if not s.importance or n_gauss == 0:
+        return x, None
+    uniform, share = 2.0 ** -dim, n_gauss / n
+    inside = math.erf(1 / (s.off_sigma * math.sqrt(2))) ** dim  # the Gaussian's mass in the box
+    gauss = torch.exp(-x.pow(2).sum(1) / (2 * s.off_sigma ** 2)) / (
+        (2 * math.pi) ** (dim / 2) * s.off_sigma ** dim * inside)
+    return x, uniform / ((1 - share) * uniform + share * gauss)
+
+# ----------------------------------------------------------------------------
+# Stochastic preconditioning [1]: query the hash grid at x + alpha * N(0, I).
+# The schedules: alpha at the fraction t in [0, 1) of the SP phase, as a fraction of the diagonal.
+def no_noise(t, s: Settings):
+    return 0.0
+
+def constant(t, s: Settings):
+    return s.alpha
+
+def exponential(t, s: Settings):  # alpha exp_floor^t: from alpha down to exp_floor alpha
+    return s.alpha * s.exp_floor ** t
+
+def sine(t, s: Settings):  # the report's formula, with T = the SP phase and alpha_init = alpha
+    wave = (1 + math.cos(2 * math.pi * s.sine_cycles * t)) / 2
+    return s.alpha_final + (s.alpha - s.alpha_final) * (1 - t) * wave
+
+# --noise NAME: the schedule `alpha_at` and, for the knobs left open, alpha at the start and the SP phase's
+# share of training. exp: 20 % of the diagonal over the first half, not the report's 2 % over a third, so
+# that in 500 steps the MLP fits the coarse shape before the grid fits the details (tutorial, 7).
+SCHEDULES = {
+    "none": dict(alpha_at=no_noise, alpha=0.0, sp_frac=0.0),
+    "exp": dict(alpha_at=exponential, alpha=0.2, sp_frac=0.5),
+    "constant": dict(alpha_at=constant, alpha=0.02, sp_frac=1 / 3),
+    "sine": dict(alpha_at=sine, alpha=0.4, sp_frac=0.5),
+}
+PRESET_TABLES = dict(loss=LOSS_PRESETS, noise=SCHEDULES)  # the knobs that name a preset, and its table
+
+def sp_alpha(step, s: Settings):
+    """alpha at a training step. Every schedule stops at the end of the SP phase: alpha is exactly 0
+    afterwards, so the rest of training fits the sharp field (in the report's Fig. 3 the SP run's
+    losses catch up with the baseline's there)."""
+    end = s.sp_frac * s.iters
+    return 0.0 if step >= end else SCHEDULES[s.noise]["alpha_at"](step / end, s)
+
+def reflect_into_box(x):
+    """Fold coordinates back into [-1, 1] like a mirror at the walls (a triangle wave of period 4), so
+    noisy queries stay on the grid; return them and their slope, -1 where the mirror turned them."""
+    y = torch.remainder(x + 1, 4)
+    mirrored = y > 2
+    return torch.where(mirrored, 4 - y, y) - 1, 1 - 2 * mirrored.to(x.dtype)
+
+def sp_noise(x, alpha):
+    """SP's offsets of the grid's queries, alpha * diagonal * N(0, I), one per point of x."""
+    return alpha * DIAGONAL * torch.randn_like(x)
+
+# ----------------------------------------------------------------------------
+# Training: Adam on the loss, a fresh batch each step, SP's alpha and the learning rates on schedules.
+def make_optimizer(field, s: Settings):
+    """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still move; the table
+    and the MLP have their own learning rates. fused: one pass over the table instead of a dozen."""
+    device = next(field.parameters()).device
+    mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
+    return torch.optim.Adam([dict(params=list(field.encoding.parameters()), lr=s.lr_table),
+                             dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
+                            fused=device.type in ("cpu", "cuda"))
+
+def lr_factor(step, s: Settings):
+    """Both learning rates at a step, as a fraction of their start: 1, then over the last s.lr_decay of
+    training a half cosine down to s.lr_floor at the last step."""
+    begin = (1 - s.lr_decay) * s.iters
+    t = min(max(step + 1 - begin, 0) / max(s.iters - begin, 1), 1)  # 0 until begin, 1 at the last step
+    return s.lr_floor + (1 - s.lr_floor) * (1 + math.cos(math.pi * t)) / 2
+
+def training_step(field, opt, points, normals, s: Settings, alpha, weights=None):
+    """One Adam step on the loss (6) or (10) with the terms' `weights`, on a fresh batch of s.batch
+    surface points and as many off-surface ones, back-propagated a chunk of s.chunk points at a time
+    (memory is set by the chunk; the gradients add up to the batch's). Returns the terms as numbers."""
+    pick = torch.randint(len(points), (s.batch,), device=points.device)
+    off, importance = offsurface_points(s.batch, points.shape[1], s, points.device)
+    x = torch.cat([points[pick], off])
+    normals = None if normals is None else normals[pick]
+    noise = sp_noise(x, alpha) if alpha > 0 else None  # drawn per point, for the whole batch
+    opt.zero_grad(set_to_none=True)
+    totals = {}
+    n_chunks = -(-len(x) // s.chunk)  # chunks of equal size: freed memory fits the next one
+    for start, end in itertools.pairwise(len(x) * c // n_chunks for c in range(n_chunks + 1)):
+        rows = slice(start, end)
+        f, grad = field.sdf_and_grad(x[rows], None if noise is None else noise[rows])
+        n_surface = min(max(s.batch - start, 0), len(f))  # surface points come first
+        off_rows = slice(start + n_surface - s.batch, end - s.batch)
+        terms = loss_terms(s, f, grad, None if normals is None else normals[start:start + n_surface],
+                           n_surface, s.batch, weights, None if importance is None else importance[off_rows])
+        if terms:  # a chunk of off-surface points only has no terms of the surface's
+            sum(terms.values()).backward()
+        for name, term in terms.items():
+            totals[name] = totals.get(name, 0.0) + term.detach()
+    nn.utils.clip_grad_norm_(field.parameters(), 1.0)  # as the official SP code
+    opt.step()
+    return {name: total.item() for name, total in totals.items()}
+
+def training(cloud: PointCloud, s: Settings, field=None):
+    """The training loop, a step at a time: after each step, yield the field and the step's log row
+    (playground2d.py's live view draws between them)."""
+    device = pick_device(s.device)  # cuda, mps or cpu (part two)
+    torch.manual_seed(s.seed)
+    dim = cloud.points.shape[1]  # 3, or 1 and 2 in playground2d.py
+    field = (make_field(s, dim) if field is None else field).to(device)
+    points = torch.from_numpy(cloud.points).to(device)
+    normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
+    opt = make_optimizer(field, s)
+    schedule = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: lr_factor(step, s))
+    start = time.perf_counter()
+    for step in range(s.iters):
+        alpha, (lr_table, lr) = sp_alpha(step, s), schedule.get_last_lr()
+        terms = training_step(field, opt, points, normals, s, alpha, loss_weights(step / s.iters, s))
+        schedule.step()
+        yield field, dict(step=step, seconds=time.perf_counter() - start, alpha=alpha, lr=lr,
+                          lr_table=lr_table, total=sum(terms.values()), **terms)
+
+def train(cloud: PointCloud, s: Settings, progress=True, field=None):
+    """Fit a field (by default a new one, make_field) to the cloud; return it and the per-step log."""
+    from tqdm import tqdm
+    log = []
+    # disable=None: a bar on a terminal, none in a log file
+    with tqdm(total=s.iters, disable=None if progress else True, desc="training", unit="step") as bar:
+        for field, row in training(cloud, s, field):
+            log.append(row)
+            bar.update()
+            bar.set_postfix(loss=f"{row['total']:.3g}", alpha=f"{row['alpha']:.3g}", refresh=False)
+    return field, log
+
+# ----------------------------------------------------------------------------
+# Meshing: the field on a grid, in chunks, then marching cubes.
+@torch.no_grad()
+def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
+    """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z], for marching cubes,
+    which needs f itself only in the cubes where its sign changes.
+
+    f is first computed on a coarse grid, every `block` points: each point is within r = sqrt(3)
+    block / 2 spacings of a coarse point c. If |grad f| <= L = lipschitz (the eikonal loss (4) keeps
+    it near 1) and |f(c)| > L (r + sqrt(3)) spacings, f has c's sign there and in every cube around
+    the point: it takes f(c). So do the points whose c has only neighbours of its own sign, however
+    steep f is. The others are computed exactly (all of them for lipschitz = 0)."""
+    device = next(field.parameters()).device
+    res, spacing = resolution, 2 / (resolution - 1)
+
+    def f_at(index):  # f at the grid points of integer coordinates `index` (P, 3)
+        return torch.cat([field(index[i:i + chunk].float() * spacing - 1)
+                          for i in range(0, len(index), chunk)])
+
+    if lipschitz > 0:
+        coarse_axis = (torch.arange(-(-(res - 1) // block) + 1, device=device) * block).clamp(max=res - 1)
+        coarse = f_at(torch.cartesian_prod(*[coarse_axis] * 3)).view((len(coarse_axis),) * 3)
+        positive = (coarse > 0).float()[None, None]
+        mixed = (F.max_pool3d(positive, 3, 1, 1) + F.max_pool3d(-positive, 3, 1, 1))[0, 0] > 0  # max > min
+        near = mixed | (coarse.abs() <= lipschitz * (block / 2 + 1) * math.sqrt(3) * spacing)
+        nearest = (torch.arange(res, device=device) + block // 2) // block  # per axis
+        at = nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]
+        values, exact = coarse[at], near[at]
+    else:
+        values = torch.empty(res, res, res, device=device)
+        exact = torch.ones(res, res, res, dtype=torch.bool, device=device)
+    for start in range(0, res, 16):  # a slab of x at a time: the index list stays small
+        index = exact[start:start + 16].nonzero()
+        index[:, 0] += start
+        if len(index):
+            values[index.unbind(1)] = f_at(index)
+    return values.cpu().numpy()
+
+def extract_mesh(values, cloud: PointCloud):
+    """Marching cubes at f = 0, mapped back to the input's original coordinates."""
+    import trimesh
+    from skimage.measure import marching_cubes
+    if not np.isfinite(values).all():
+        raise UserError("training diverged: the field is NaN or infinite; try a lower --lr-table / --lr")
+    if not values.min() < 0 < values.max():
+        raise UserError("the learned field has no zero crossing on the grid, so no surface: "
+                        "try more --iters, or a --init-radius that fits the shape")
+    spacing = 2 / (values.shape[0] - 1)
+    # skimage's default winding makes the face normals point to increasing f: outward
+    verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(spacing,) * 3)
+    verts = (verts - 1) / cloud.scale + cloud.center
+    return trimesh.Trimesh(verts, faces, process=False)
+
+# ============================================================================
+# Part two, the workbench: the fast path, input files, memory, metrics, pictures, outputs and the
+# command line.
+# ============================================================================
 # The same computation, faster (Settings.fast): all levels in one gather, points along every array's last axis
 # (long rows per operation), table gradient and grad f by hand; tests/test_encoding.py checks that both agree.
 class FastHashEncoding(HashEncoding):
@@ -581,122 +725,107 @@ class FastSDFField(SDFField):
             return (z > 0).to(z.dtype)
         return torch.sigmoid(self.act.beta * z)
 
-def make_field(s: Settings, dim=3):
-    """The field that Settings.fast chooses, untrained."""
-    return (FastSDFField if s.fast else SDFField)(s, dim)
+# ----------------------------------------------------------------------------
+# Input: an .xyz file or a mesh, read, checked and normalised into a PointCloud.
+class UserError(Exception):
+    """A mistake in the user's input: reported as one 'error:' line, exit status 2."""
+
+MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl")
+
+def load_input(path, s: Settings) -> PointCloud:
+    """Read an .xyz point cloud or sample a mesh; check it; normalise it."""
+    path, suffix, gt = Path(path), Path(path).suffix.lower(), None
+    if not path.is_file():
+        raise UserError(f"{path}: {'is a folder, not a file' if path.is_dir() else 'no such file'}")
+    if suffix == ".xyz":
+        points, normals = read_xyz(path)
+    elif suffix in MESH_SUFFIXES:
+        gt = read_mesh(path)
+        points, normals = sample_mesh(gt, s.mesh_points, s.seed, s.drop_inner)
+        if len(points) == 0:
+            raise UserError(f"{path}: every sampled point has the mesh's solid on both sides "
+                            f"(--no-drop-inner keeps them)")
+    else:
+        raise UserError(f"{path}: unsupported extension {path.suffix!r} "
+                        f"(expected .xyz or a mesh: {' '.join(MESH_SUFFIXES)})")
+    lo, hi = points.min(0), points.max(0)
+    with np.errstate(over="ignore"):  # an overflow is reported as an error just below
+        extent = np.linalg.norm(hi - lo)
+    if not np.isfinite(extent):
+        raise UserError(f"{path}: coordinates too large to scale (up to {np.abs(points).max():g})")
+    if extent < 1e-9 * max(1.0, np.abs(points).max()):
+        raise UserError(f"{path}: all {len(points)} points are at the same place")
+    center, scale = (lo + hi) / 2, DIAGONAL / extent
+    points = (points - center) * scale
+    if s.input_noise > 0:  # the report's noisy-input experiment
+        points = points + np.random.default_rng(s.seed).normal(0.0, s.input_noise * DIAGONAL, points.shape)
+    return PointCloud(points.astype(np.float32), normals, center, float(scale), gt)
+
+def read_xyz(path):
+    """Parse 'x y z [nx ny nz]' lines; return points (N, 3) and unit normals or None."""
+    try:
+        with warnings.catch_warnings():  # numpy warns on an empty file; we say it below
+            warnings.simplefilter("ignore")
+            data = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: not a text file")
+    except OSError as e:
+        raise UserError(f"{path}: cannot be read ({e.strerror})")
+    except ValueError:  # numpy's message is vague: find the line ourselves
+        raise UserError(first_bad_line(path))
+    if data.size == 0:
+        raise UserError(f"{path}: empty file (expected lines 'x y z' or 'x y z nx ny nz')")
+    width, length = data.shape[1], np.linalg.norm(data[:, 3:], axis=1, keepdims=True)  # of the normals
+    if width not in (3, 6) or not np.isfinite(data).all() or (width == 6 and length.min() < 1e-12):
+        raise UserError(first_bad_line(path))  # which names the line
+    return data[:, :3], (data[:, 3:] / length).astype(np.float32) if width == 6 else None  # re-normalised
+
+def first_bad_line(path):
+    """The error naming the first line that is not 3 or 6 finite numbers or has a zero normal
+    (blank lines and # comments skipped, as np.loadtxt does)."""
+    width = None
+    with open(path, errors="replace") as lines:
+        for number, line in enumerate(lines, 1):
+            if not (fields := line.split("#")[0].split()):
+                continue
+            width, where, text = width or len(fields), f"{path}: line {number}:", " ".join(fields)[:60]
+            if len(fields) != width or width not in (3, 6):
+                return f"{where} expected {width if width in (3, 6) else '3 or 6'} numbers, got {len(fields)}"
+            try:
+                values = [float(v) for v in fields]
+            except ValueError:
+                return f"{where} not a number: {text!r}"
+            if not all(math.isfinite(v) for v in values):
+                return f"{where} NaN or infinite value: {text!r}"
+            if width == 6 and math.hypot(*values[3:]) < 1e-12:
+                return f"{where} zero-length normal"
+    return f"{path}: cannot be read as 'x y z [nx ny nz]' lines"
+
+def read_mesh(path):
+    import trimesh
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # trimesh raises many kinds for a broken file
+        raise UserError(f"{path}: cannot be read as a mesh ({type(e).__name__}: {e})")
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or mesh.area <= 0:
+        raise UserError(f"{path}: the mesh has no faces with area")
+    if not np.isfinite(mesh.vertices).all():
+        raise UserError(f"{path}: the mesh has NaN or infinite vertices")
+    return mesh
+
+def sample_mesh(mesh, n, seed, drop_inner=True):
+    """n points uniformly on the surface with their faces' outward normals; with drop_inner, less
+    those with the solid on both sides (winding number [5] > 0.5 a hair along the normal)."""
+    import trimesh
+    points, face = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    normals = mesh.face_normals[face]
+    if drop_inner:
+        keep = ~inside(mesh, points + 1e-5 * np.linalg.norm(mesh.extents) * normals)
+        points, normals = points[keep], normals[keep]
+    return np.asarray(points), normals.astype(np.float32)
 
 # ----------------------------------------------------------------------------
-# Losses: each term is a Monte-Carlo estimate of the report's integral.
-def surface_loss(f_surface):
-    """(2): the field vanishes on the surface samples."""
-    return f_surface.abs().mean()
-
-def normal_loss(grad_surface, normals, form="cos"):
-    """(3): the gradient points along the normal. By default the cosine, as SIREN does, so that this
-    term sets the direction and leaves the length to (4); "dot" is (3) as written."""
-    if form == "dot":
-        return (1 - (grad_surface * normals).sum(-1)).mean()
-    return (1 - F.cosine_similarity(grad_surface, normals, dim=-1)).mean()
-
-def eikonal_loss(grad, form="abs"):
-    """(4): |grad f| = 1 everywhere, the residual's absolute value as in the report, or with "square"
-    its square, as the official SP code."""
-    residual = grad.norm(dim=-1) - 1
-    return (residual.abs() if form == "abs" else residual.pow(2)).mean()
-
-def offsurface_loss(f_off, gamma):
-    """(5): penalise small |f| away from the surface: no spurious zero level sets."""
-    return torch.exp(-gamma * f_off.abs()).mean()
-
-def heat_loss(f_off, grad_off, lam, weight=None):
-    """(9): HotSpot's heat energy, an integral over the box [-1, 1]^dim: the mean over the samples
-    (weighted by their importance weights, offsurface_points) times the box's volume. Its minimiser
-    h = exp(-lambda |f|) solves the screened Poisson equation (11), which tends to the eikonal
-    equation (15) as lambda grows; unlike (4) alone it rules out fields that fold back to zero."""
-    heat = 0.5 * torch.exp(-2 * lam * f_off.abs()) * (grad_off.pow(2).sum(-1) + 1)
-    return (heat if weight is None else heat * weight).mean() * 2 ** grad_off.shape[-1]
-
-LOSS_TERMS = ("surface", "normal", "eikonal", "offsurface", "heat")
-
-def ramp(t, start, factor, hold):
-    """HotSpot's schedule at the fraction t of training: `start` until t = hold, then linear to
-    factor * start at t = 1."""
-    return start if t <= hold else start * (1 + (factor - 1) * (t - hold) / (1 - hold))
-
-def loss_weights(t, s: Settings):
-    """Each term's weight, and the heat loss's lambda, at the fraction t of training (ramp)."""
-    weights = {name: getattr(s, "w_" + name) for name in LOSS_TERMS}
-    weights["eikonal"] = ramp(t, s.w_eikonal, s.eikonal_ramp, s.eikonal_hold)
-    weights["heat"] = ramp(t, s.w_heat, s.heat_ramp, s.heat_hold)
-    weights["lambda"] = ramp(t, s.heat_lambda, s.lambda_ramp, s.lambda_hold)
-    return weights
-
-def loss_terms(s: Settings, f, grad, normals, n_surface, batch=None, weights=None, importance=None):
-    """The weighted terms of (6) or (10) with a non-zero weight (`weights`: loss_weights at this step,
-    default the start). The first n_surface rows of f and grad are surface samples, the rest
-    off-surface ones with the heat term's `importance` weights. In a chunk of a batch of `batch` +
-    `batch` points each term is weighted by the chunk's share of its points: the chunks add up."""
-    weights = weights or loss_weights(0.0, s)
-    n_off = len(f) - n_surface
-    share = dict.fromkeys(LOSS_TERMS, 1.0) if batch is None else dict(
-        surface=n_surface / batch, normal=n_surface / batch, eikonal=len(f) / (2 * batch),
-        offsurface=n_off / batch, heat=n_off / batch)
-    compute = dict(surface=lambda: surface_loss(f[:n_surface]),
-                   normal=lambda: normal_loss(grad[:n_surface], normals, s.normal_form),
-                   eikonal=lambda: eikonal_loss(grad, s.eikonal_form),
-                   offsurface=lambda: offsurface_loss(f[n_surface:], s.gamma),
-                   heat=lambda: heat_loss(f[n_surface:], grad[n_surface:], weights["lambda"], importance))
-    return {name: weights[name] * share[name] * compute[name]()
-            for name in LOSS_TERMS if weights[name] > 0 and share[name] > 0}
-
-def offsurface_points(n, dim, s: Settings, device):
-    """n off-surface points in the box [-1, 1]^dim, a fraction s.off_gaussian from N(0, off_sigma^2 I)
-    cut to the box, the rest uniform; and their importance weights, the uniform density over the
-    mixture's, so that a weighted mean estimates the mean over the box."""
-    n_gauss = round(n * s.off_gaussian)
-    x = torch.cat([torch.rand(n - n_gauss, dim, device=device) * 2 - 1,
-                   torch.randn(n_gauss, dim, device=device) * s.off_sigma])
-    while (out := x.abs().amax(1) > 1).any():  # only the Gaussian's can fall out
-        x[out] = torch.randn(int(out.sum()), dim, device=device) * s.off_sigma
-    if not s.importance or n_gauss == 0:
-        return x, None
-    uniform, share = 2.0 ** -dim, n_gauss / n
-    inside = math.erf(1 / (s.off_sigma * math.sqrt(2))) ** dim  # the Gaussian's mass in the box
-    gauss = torch.exp(-x.pow(2).sum(1) / (2 * s.off_sigma ** 2)) / (
-        (2 * math.pi) ** (dim / 2) * s.off_sigma ** dim * inside)
-    return x, uniform / ((1 - share) * uniform + share * gauss)
-
-# ----------------------------------------------------------------------------
-# Stochastic preconditioning [1]: query the hash grid at x + alpha * N(0, I).
-def sp_alpha(step, s: Settings):
-    """alpha at a training step, as a fraction of the bounding-box diagonal. Every schedule stops at
-    the end of the SP phase: alpha is exactly 0 afterwards, so the rest of training fits the sharp
-    field (in the report's Fig. 3 the SP run's losses catch up with the baseline's there)."""
-    end = s.sp_frac * s.iters
-    if s.noise == "none" or step >= end:
-        return 0.0
-    t = step / end
-    if s.noise == "constant":
-        return s.alpha
-    if s.noise == "exp":  # alpha * exp_floor^t: from alpha down to exp_floor * alpha
-        return s.alpha * s.exp_floor ** t
-    # sine, the report's formula with T = the SP phase and alpha_init = alpha
-    wave = (1 + math.cos(2 * math.pi * s.sine_cycles * t)) / 2
-    return s.alpha_final + (s.alpha - s.alpha_final) * (1 - t) * wave
-
-def reflect_into_box(x):
-    """Fold coordinates back into [-1, 1] like a mirror at the walls (a triangle wave of period 4), so
-    noisy queries stay on the grid; return them and their slope, -1 where the mirror turned them."""
-    y = torch.remainder(x + 1, 4)
-    mirrored = y > 2
-    return torch.where(mirrored, 4 - y, y) - 1, 1 - 2 * mirrored.to(x.dtype)
-
-def sp_noise(x, alpha):
-    """SP's offsets of the grid's queries, alpha * diagonal * N(0, I), one per point of x."""
-    return alpha * DIAGONAL * torch.randn_like(x)
-
-# ----------------------------------------------------------------------------
-# Training loop.
+# Devices, speed and memory: the CPU's C runtime set up for fast steps; settings too big for memory refused.
 def pick_device(name):
     available = dict(cuda=torch.cuda.is_available(), mps=torch.backends.mps.is_available(), cpu=True)
     if name == "auto":
@@ -705,82 +834,6 @@ def pick_device(name):
         raise UserError(f"--device {name}: not available on this machine (try --device cpu)")
     return torch.device(name)
 
-def train(cloud: PointCloud, s: Settings, progress=True, field=None):
-    """Fit a field (by default a new one, make_field) to the cloud; return it and the per-step log."""
-    from tqdm import tqdm
-    log = []
-    # disable=None: a bar on a terminal, none in a log file
-    with tqdm(total=s.iters, disable=None if progress else True, desc="training", unit="step") as bar:
-        for field, row in training(cloud, s, field):
-            log.append(row)
-            bar.update()
-            bar.set_postfix(loss=f"{row['total']:.3g}", alpha=f"{row['alpha']:.3g}", refresh=False)
-    return field, log
-
-def training(cloud: PointCloud, s: Settings, field=None):
-    """The training loop, a step at a time: after each step, yield the field and the step's log row
-    (playground2d.py's live view draws between them)."""
-    device = pick_device(s.device)
-    torch.manual_seed(s.seed)
-    dim = cloud.points.shape[1]  # 3, or 1 and 2 in playground2d.py
-    field = (make_field(s, dim) if field is None else field).to(device)
-    points = torch.from_numpy(cloud.points).to(device)
-    normals = None if cloud.normals is None else torch.from_numpy(cloud.normals).to(device)
-    opt = make_optimizer(field, s)
-    schedule = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: lr_factor(step, s))
-    start = time.perf_counter()
-    for step in range(s.iters):
-        alpha, (lr_table, lr) = sp_alpha(step, s), schedule.get_last_lr()
-        terms = training_step(field, opt, points, normals, s, alpha, loss_weights(step / s.iters, s))
-        schedule.step()
-        yield field, dict(step=step, seconds=time.perf_counter() - start, alpha=alpha, lr=lr,
-                          lr_table=lr_table, total=sum(terms.values()), **terms)
-
-def lr_factor(step, s: Settings):
-    """Both learning rates at a step, as a fraction of their start: 1, then over the last s.lr_decay of
-    training a half cosine down to s.lr_floor at the last step."""
-    begin = (1 - s.lr_decay) * s.iters
-    t = min(max(step + 1 - begin, 0) / max(s.iters - begin, 1), 1)  # 0 until begin, 1 at the last step
-    return s.lr_floor + (1 - s.lr_floor) * (1 + math.cos(math.pi * t)) / 2
-
-def make_optimizer(field, s: Settings):
-    """Adam with [2]'s beta2 = 0.99 and tiny eps, so rarely-touched table entries still move; the table
-    and the MLP have their own learning rates. fused: one pass over the table instead of a dozen."""
-    device = next(field.parameters()).device
-    mlp = [p for name, p in field.named_parameters() if not name.startswith("encoding.")]
-    return torch.optim.Adam([dict(params=list(field.encoding.parameters()), lr=s.lr_table),
-                             dict(params=mlp, lr=s.lr)], betas=(0.9, 0.99), eps=1e-15,
-                            fused=device.type in ("cpu", "cuda"))
-
-def training_step(field, opt, points, normals, s: Settings, alpha, weights=None):
-    """One Adam step on the loss (6) or (10) with the terms' `weights`, on a fresh batch of s.batch
-    surface points and as many off-surface ones, back-propagated a chunk of s.chunk points at a time
-    (memory is set by the chunk; the gradients add up to the batch's). Returns the terms as numbers."""
-    pick = torch.randint(len(points), (s.batch,), device=points.device)
-    off, importance = offsurface_points(s.batch, points.shape[1], s, points.device)
-    x = torch.cat([points[pick], off])
-    normals = None if normals is None else normals[pick]
-    noise = sp_noise(x, alpha) if alpha > 0 else None  # drawn per point, for the whole batch
-    opt.zero_grad(set_to_none=True)
-    totals = {}
-    n_chunks = -(-len(x) // s.chunk)  # chunks of equal size: freed memory fits the next one
-    for start, end in itertools.pairwise(len(x) * c // n_chunks for c in range(n_chunks + 1)):
-        rows = slice(start, end)
-        f, grad = field.sdf_and_grad(x[rows], None if noise is None else noise[rows])
-        n_surface = min(max(s.batch - start, 0), len(f))  # surface points come first
-        off_rows = slice(start + n_surface - s.batch, end - s.batch)
-        terms = loss_terms(s, f, grad, None if normals is None else normals[start:start + n_surface],
-                           n_surface, s.batch, weights, None if importance is None else importance[off_rows])
-        if terms:  # a chunk of off-surface points only has no terms of the surface's
-            sum(terms.values()).backward()
-        for name, term in terms.items():
-            totals[name] = totals.get(name, 0.0) + term.detach()
-    nn.utils.clip_grad_norm_(field.parameters(), 1.0)  # as the official SP code
-    opt.step()
-    return {name: total.item() for name, total in totals.items()}
-
-# ----------------------------------------------------------------------------
-# Speed and memory: the CPU's C runtime set up for fast steps; settings too big for memory refused.
 def speed_up_cpu():
     """The command line's process set up for speed (train() leaves its caller's as it is): flush
     subnormal numbers to zero (far from the surface Softplus(beta=100) underflows into them, which
@@ -844,71 +897,6 @@ def out_of_memory(s: Settings, device, dim=3):
     have = "" if available is None else f"; {gigabytes(available)} available now"
     return (f"out of memory on {device.type} (estimated: {parts}{have}): "
             f"lower --chunk, --resolution or --log2-table")
-
-# ----------------------------------------------------------------------------
-# Meshing: the field on a grid, in chunks, then marching cubes.
-@torch.no_grad()
-def evaluate_grid(field, resolution, lipschitz=2.0, block=4, chunk=2 ** 14):
-    """f on resolution^3 points spanning [-1, 1]^3, as a float32 array [x, y, z], for marching cubes,
-    which needs f itself only in the cubes where its sign changes.
-
-    f is first computed on a coarse grid, every `block` points: each point is within r = sqrt(3)
-    block / 2 spacings of a coarse point c. If |grad f| <= L = lipschitz (the eikonal loss (4) keeps
-    it near 1) and |f(c)| > L (r + sqrt(3)) spacings, f has c's sign there and in every cube around
-    the point: it takes f(c). So do the points whose c has only neighbours of its own sign, however
-    steep f is. The others are computed exactly (all of them for lipschitz = 0)."""
-    device = next(field.parameters()).device
-    res, spacing = resolution, 2 / (resolution - 1)
-
-    def f_at(index):  # f at the grid points of integer coordinates `index` (P, 3)
-        return torch.cat([field(index[i:i + chunk].float() * spacing - 1)
-                          for i in range(0, len(index), chunk)])
-
-    if lipschitz > 0:
-        coarse_axis = (torch.arange(-(-(res - 1) // block) + 1, device=device) * block).clamp(max=res - 1)
-        coarse = f_at(torch.cartesian_prod(*[coarse_axis] * 3)).view((len(coarse_axis),) * 3)
-        positive = (coarse > 0).float()[None, None]
-        mixed = (F.max_pool3d(positive, 3, 1, 1) + F.max_pool3d(-positive, 3, 1, 1))[0, 0] > 0  # max > min
-        near = mixed | (coarse.abs() <= lipschitz * (block / 2 + 1) * math.sqrt(3) * spacing)
-        nearest = (torch.arange(res, device=device) + block // 2) // block  # per axis
-        at = nearest[:, None, None], nearest[None, :, None], nearest[None, None, :]
-        values, exact = coarse[at], near[at]
-    else:
-        values = torch.empty(res, res, res, device=device)
-        exact = torch.ones(res, res, res, dtype=torch.bool, device=device)
-    for start in range(0, res, 16):  # a slab of x at a time: the index list stays small
-        index = exact[start:start + 16].nonzero()
-        index[:, 0] += start
-        if len(index):
-            values[index.unbind(1)] = f_at(index)
-    return values.cpu().numpy()
-
-@torch.no_grad()
-def sdf_slice(field, cloud: PointCloud, n=256):
-    """f on an n x n grid of the plane through the origin across the shape's thinnest extent (an
-    animal's side view), and the names of the two axes it spans and of its normal."""
-    device = next(field.parameters()).device
-    normal = int(np.argmin(np.ptp(cloud.points, axis=0)))
-    u, v = [k for k in range(3) if k != normal]
-    axis = torch.linspace(-1, 1, n, device=device)
-    x = torch.zeros(n, n, 3, device=device)
-    x[..., u], x[..., v] = torch.meshgrid(axis, axis, indexing="ij")
-    return field(x.view(-1, 3)).view(n, n).cpu().numpy(), ("xyz"[u], "xyz"[v], "xyz"[normal])
-
-def extract_mesh(values, cloud: PointCloud):
-    """Marching cubes at f = 0, mapped back to the input's original coordinates."""
-    import trimesh
-    from skimage.measure import marching_cubes
-    if not np.isfinite(values).all():
-        raise UserError("training diverged: the field is NaN or infinite; try a lower --lr-table / --lr")
-    if not values.min() < 0 < values.max():
-        raise UserError("the learned field has no zero crossing on the grid, so no surface: "
-                        "try more --iters, or a --init-radius that fits the shape")
-    spacing = 2 / (values.shape[0] - 1)
-    # skimage's default winding makes the face normals point to increasing f: outward
-    verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(spacing,) * 3)
-    verts = (verts - 1) / cloud.scale + cloud.center
-    return trimesh.Trimesh(verts, faces, process=False)
 
 # ----------------------------------------------------------------------------
 # Metrics: the predicted mesh against the ground truth, in ground-truth diagonals; the geometry is libigl's.
@@ -990,6 +978,18 @@ def plot_losses(rows, path):
     alpha_ax.legend(handles=ax.lines + alpha_ax.lines, fontsize=8, loc="upper right")  # both axes' lines
     fig.savefig(path)
     plt.close(fig)
+
+@torch.no_grad()
+def sdf_slice(field, cloud: PointCloud, n=256):
+    """f on an n x n grid of the plane through the origin across the shape's thinnest extent (an
+    animal's side view), and the names of the two axes it spans and of its normal."""
+    device = next(field.parameters()).device
+    normal = int(np.argmin(np.ptp(cloud.points, axis=0)))
+    u, v = [k for k in range(3) if k != normal]
+    axis = torch.linspace(-1, 1, n, device=device)
+    x = torch.zeros(n, n, 3, device=device)
+    x[..., u], x[..., v] = torch.meshgrid(axis, axis, indexing="ij")
+    return field(x.view(-1, 3)).view(n, n).cpu().numpy(), ("xyz"[u], "xyz"[v], "xyz"[normal])
 
 def plot_slice(values, path, title="SDF slice", labels=("x", "y")):
     """The field on a plane (as sdf_image), its zero set in black, iso-lines every 0.05 in grey (dashed
@@ -1198,7 +1198,42 @@ OUTPUT_FILES = ("mesh.ply", "losses.csv", "settings.json", "model.pt", "losses.p
                 "preview.png", "metrics.json")
 
 # ----------------------------------------------------------------------------
-# Command line: one option per Settings field, plus the input and the output folder.
+# Command line: one option per Settings field, plus the input, the output folder and whole setups.
+def check_knob(f, value):
+    """Raise ValueError naming the option if `value` is not one the knob allows."""
+    m, opt = f.metadata, "--" + f.name.replace("_", "-")
+    if m["choices"] and value not in m["choices"]:
+        raise ValueError(f"{opt} must be one of {', '.join(m['choices'])}, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"{opt} must be a finite number, got {value}")
+    for key, sign, holds in (("ge", ">=", operator.ge), ("gt", ">", operator.gt), ("le", "<=", operator.le)):
+        if m[key] is not None and not holds(value, m[key]):
+            raise ValueError(f"{opt} must be {sign} {m[key]:.12g}, got {value:.12g}")
+
+# --preset: report, the report's setup as written (loss (6), SP exp from 2 % over the first third, 500
+# steps; rates constant, as in the official code it ran); paper, the official code's whole GPU setup, its
+# loss (6) with the eikonal term squared and weighted 50, SP: alpha 0.02 of its [0, 1] cube (2.1 % of the
+# diagonal) over the first quarter. Its loss's and schedule's knobs apply where a run keeps them.
+PRESETS = {
+    "cpu": {},
+    "report": dict(loss="siren", noise="exp", alpha=0.02, sp_frac=1 / 3, iters=500, lr_decay=0.0),
+    "paper": dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
+                  lr_decay=0.0, log2_table=19, weight_norm=True, loss="siren", w_eikonal=50.0,
+                  eikonal_form="square", noise="constant", alpha=0.021, sp_frac=0.25),
+}
+PRESET_GROUPS = dict(loss=("loss", "w_eikonal", "eikonal_form"), noise=("noise", "alpha", "sp_frac"))
+
+def preset_values(name):
+    """The values the presets give a knob they fill in, for its help: '[hotspot 350, else 3000]', where
+    "else" is the value that two or more of them share."""
+    table = next(t for t in PRESET_TABLES.values() if name in next(iter(t.values())))
+    values = {choice: preset[name] for choice, preset in table.items()}
+    show = lambda v: v if isinstance(v, str) else format(v, ".4g")
+    common = statistics.mode(values.values())  # the most frequent (the first, on a tie)
+    shared = list(values.values()).count(common) > 1
+    named = [f"{c} {show(v)}" for c, v in values.items() if not (shared and v == common)]
+    return "[" + ", ".join(named + ([f"else {show(common)}"] if shared else [])) + "]"
+
 class ArgumentParser(argparse.ArgumentParser):
     def error(self, message):  # one line, no usage block: the bad-input contract
         raise UserError(message)
@@ -1213,7 +1248,7 @@ def make_parser():
                                      "NAME_gt.ply beside NAME.xyz, if there; a mesh input is its own)")
     parser.add_argument("--compare", type=lambda text: [v.strip() for v in text.split(",") if v.strip()],
                         metavar="RUN,RUN", help="runs with the same seed and data, each an SP schedule "
-                             f"({', '.join(SCHEDULE_PRESETS)}), a loss ({', '.join(LOSS_PRESETS)}) or both "
+                             f"({', '.join(SCHEDULES)}), a loss ({', '.join(LOSS_PRESETS)}) or both "
                              "(siren+none), or poisson: screened Poisson on the same points (pip install "
                              "pymeshlab); writes compare.md and compare.png")
     parser.add_argument("--seeds", type=seed_list, metavar="S,S",
@@ -1224,14 +1259,17 @@ def make_parser():
                              + json.dumps(PRESETS["report"]) + "; paper: the official code's, "
                              + json.dumps(PRESETS["paper"]) + " (default: cpu)")
     for setting in dataclasses.fields(Settings):
-        meta, option, default = setting.metadata, "--" + setting.name.replace("_", "-"), setting.default
+        name, meta, default = setting.name, setting.metadata, setting.default
+        choices = meta["choices"] or (list(PRESET_TABLES[name]) if name in PRESET_TABLES else None)
         # a knob that a preset fills in (default None) names each preset's value in its help
-        shown = f"{default:.4g}" if type(default) is float else default
-        help_text = meta["help"].replace("%", "%%") + ("" if default is None else f" (default: {shown})")
-        kind = str if meta["choices"] else float if default is None else setting.type
+        shown = preset_values(name) if default is None else f"(default: {default:.4g})" if type(
+            default) is float else f"(default: {default})"
+        kind = str if choices else float if default is None else setting.type
         how = dict(action=argparse.BooleanOptionalAction) if kind is bool else dict(  # bool: --x and --no-x
-            type=kind, choices=meta["choices"], metavar=None if meta["choices"] else kind.__name__.upper())
-        parser.add_argument(option, default=argparse.SUPPRESS, help=help_text, **how)
+            type=kind, choices=choices, metavar=None if choices else kind.__name__.upper())
+        option = "--" + name.replace("_", "-")
+        parser.add_argument(option, default=argparse.SUPPRESS, help=meta["help"].replace("%", "%%") + " " + shown,
+                            **how)
     return parser
 
 def seed_list(text):
@@ -1255,7 +1293,7 @@ def parse_args(argv):
         raise UserError("--compare: expected a comma-separated list of runs, got none")
     if seeds is not None and "seed" in args:
         raise UserError("--seeds and --seed: give one of them")
-    knob_of = {**dict.fromkeys(SCHEDULE_PRESETS, "noise"), **dict.fromkeys(LOSS_PRESETS, "loss")}
+    knob_of = {**dict.fromkeys(SCHEDULES, "noise"), **dict.fromkeys(LOSS_PRESETS, "loss")}
     preset = PRESETS[preset]
     variants, seen = {}, []
     if "poisson" in (runs or []) and importlib.util.find_spec("pymeshlab") is None:
@@ -1265,7 +1303,7 @@ def parse_args(argv):
         change = {}
         for name in [part.strip() for part in run_name.split("+")] if runs and run_name != "poisson" else []:
             if (knob_name := knob_of.get(name)) is None:
-                raise UserError(f"--compare: {name!r} is neither an SP schedule ({', '.join(SCHEDULE_PRESETS)}), "
+                raise UserError(f"--compare: {name!r} is neither an SP schedule ({', '.join(SCHEDULES)}), "
                                 f"a loss ({', '.join(LOSS_PRESETS)}) nor poisson")
             if knob_name in change:
                 raise UserError(f"--compare: {run_name!r} names two values of --{knob_name}")

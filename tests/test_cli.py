@@ -284,24 +284,47 @@ def test_a_real_full_disk(tmp_path, sphere_xyz):
 
 
 def test_the_help_texts_quote_the_values_the_presets_fill_in():
-    """A knob that a preset fills in says each preset's value in its help, '[hotspot 350, else 3e3]':
-    parse those brackets and compare them with the Settings each loss or schedule gives."""
-    checked = 0
+    """A knob that a loss or schedule fills in says each one's value in its --help,
+    '[hotspot 350, else 3000]': parse those brackets from the help and compare them with the
+    Settings each loss or schedule gives, for every such knob under every loss and schedule."""
+    helps = {action.dest: action.help for action in sp_sdf.make_parser()._actions}
+    checked = set()
     for f in dataclasses.fields(sp_sdf.Settings):
         if f.default is not None:
             continue
-        chooser = "noise" if f.name in ("alpha", "sp_frac") else "loss"
-        named = dict(part.strip().split(" ", 1) for part in f.metadata["help"].split("[")[1][:-1].split(","))
-        presets = sp_sdf.SCHEDULE_PRESETS if chooser == "noise" else sp_sdf.LOSS_PRESETS
-        for choice in [name for name in presets if name != "none"]:
-            quoted = named.get(choice, named.get("else"))
+        bracket = helps[f.name].split("[")[1].split("]")[0]
+        named = dict(part.strip().split(" ", 1) for part in bracket.split(","))
+        chooser = "noise" if f.name in sp_sdf.SCHEDULES["exp"] else "loss"
+        for choice in sp_sdf.PRESET_TABLES[chooser]:
+            quoted = named[choice] if choice in named else named["else"]
             actual = getattr(sp_sdf.Settings(**{chooser: choice}), f.name)
             if isinstance(actual, str):
                 assert quoted == actual, (f.name, choice)
             else:
-                assert actual == pytest.approx(float(Fraction(quoted))), (f.name, choice, quoted)  # 1/3, 3e3
-            checked += 1
-    assert checked == 15 * 3 + 2 * 3  # every knob left to a preset, under every loss or schedule
+                assert actual == pytest.approx(float(Fraction(quoted)), rel=1e-3), (f.name, choice, quoted)
+            checked.add((f.name, choice))
+    assert {("w_surface", "hotspot"), ("w_heat", "siren"), ("alpha", "sine"), ("sp_frac", "none")} <= checked
+
+
+def test_a_new_schedule_is_one_function_and_one_table_entry(monkeypatch, tmp_path):
+    """Tutorial exercise 3: `linear` added at run time, a function and an entry in SCHEDULES, is a
+    --noise choice with its defaults in --help, and a short fit runs with alpha falling linearly
+    over its SP phase (checked against the formula, not against sp_alpha)."""
+    linear = lambda t, s: s.alpha * (1 - t)
+    monkeypatch.setitem(sp_sdf.SCHEDULES, "linear", dict(alpha_at=linear, alpha=0.3, sp_frac=0.4))
+    (name, s), = sp_sdf.parse_args(["x.xyz", "--noise", "linear", "--iters", "10", "--batch", "64",
+                                    "--levels", "2", "--log2-table", "8", "--hidden", "8"])[0].items()
+    assert (s.noise, s.alpha, s.sp_frac) == ("linear", 0.3, 0.4)
+    helps = {action.dest: action.help for action in sp_sdf.make_parser()._actions}
+    assert "linear 0.3" in helps["alpha"] and "linear 0.4" in helps["sp_frac"]
+    points = torch.rand(50, 3) * 2 - 1
+    cloud = sp_sdf.PointCloud(points.numpy(), (points / points.norm(dim=1, keepdim=True)).numpy(), 0, 1.0)
+    _, log = sp_sdf.train(cloud, dataclasses.replace(s, device="cpu"), progress=False)
+    assert [row["alpha"] for row in log] == pytest.approx([0.3 * (1 - step / 4) if step < 4 else 0.0
+                                                           for step in range(10)])
+    with pytest.raises(sp_sdf.UserError, match="--noise.*linear"):  # and without it an unknown name
+        monkeypatch.delitem(sp_sdf.SCHEDULES, "linear")
+        sp_sdf.parse_args(["x.xyz", "--noise", "linear"])
 
 
 def test_the_paper_presets_noise_belongs_to_its_own_schedule():

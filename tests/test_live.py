@@ -118,9 +118,9 @@ def test_reset_restores_the_defaults(view):
     assert not view.running
     assert {name: view.radios[name].value_selected for name in ("shape", "loss", "noise")} == dict(
         shape="star", loss="siren", noise="exp")
-    siren, exp = pg.sp_sdf.LOSS_PRESETS["siren"], pg.sp_sdf.SCHEDULE_PRESETS["exp"]
+    siren, exp = pg.sp_sdf.LOSS_PRESETS["siren"], pg.sp_sdf.SCHEDULES["exp"]
     want = {**{k: siren[k] for k in ("w_surface", "w_normal", "w_eikonal", "w_offsurface", "w_heat")},
-            **exp, "iters": 500, "seed": 0}
+            "alpha": exp["alpha"], "sp_frac": exp["sp_frac"], "iters": 500, "seed": 0}
     assert {name: float(box.text) for name, box in view.boxes.items()} == want
 
 

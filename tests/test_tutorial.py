@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 import playground2d
 import quality
@@ -226,8 +227,18 @@ def test_make_figures_quick_runs_every_experiment(tmp_path):
     assert {"playground-losses", "playground-sp"} <= set(shown)
 
 
-@pytest.mark.parametrize("needs, experiment", [("make_field(sp_sdf.Settings())", None),
-                                                ("torus-default", "defaults"), ("cage-default-eik5", "heat")])
+def test_the_untrained_fields_value_at_the_centre_is_the_tutorials():
+    """Section 7 quotes f(0) of the untrained default field at seeds 0-2, and seed 0's for the cage."""
+    values = []
+    for seed in range(3):
+        torch.manual_seed(seed)  # as training() does before it makes the field
+        values.append(sp_sdf.make_field(sp_sdf.Settings())(torch.zeros(1, 3)).item())
+    text = " ".join(read("tutorial.md").split())
+    assert f"f(0) is {min(values):+.3f} to {max(values):+.3f} at seeds 0-2" in text
+    assert f"f(0) = {values[0]:+.3f} at seed 0" in text
+
+
+@pytest.mark.parametrize("needs, experiment", [("torus-default", "defaults"), ("cage-default-eik5", "heat")])
 def test_the_tutorial_quotes_what_its_snippets_print(needs, experiment, capsys, monkeypatch):
     """Each number a snippet prints is in the tutorial's text (a trained fields' snippet needs
     today's runs of its experiment in out/tutorial/, made by make_figures.py)."""
