@@ -1261,15 +1261,14 @@ def make_parser():
     for setting in dataclasses.fields(Settings):
         name, meta, default = setting.name, setting.metadata, setting.default
         choices = meta["choices"] or (list(PRESET_TABLES[name]) if name in PRESET_TABLES else None)
+        shown = f"{default:.4g}" if type(default) is float else default
         # a knob that a preset fills in (default None) names each preset's value in its help
-        shown = preset_values(name) if default is None else f"(default: {default:.4g})" if type(
-            default) is float else f"(default: {default})"
+        help_text = meta["help"].replace("%", "%%") + " " + (
+            preset_values(name) if default is None else f"(default: {shown})")
         kind = str if choices else float if default is None else setting.type
         how = dict(action=argparse.BooleanOptionalAction) if kind is bool else dict(  # bool: --x and --no-x
             type=kind, choices=choices, metavar=None if choices else kind.__name__.upper())
-        option = "--" + name.replace("_", "-")
-        parser.add_argument(option, default=argparse.SUPPRESS, help=meta["help"].replace("%", "%%") + " " + shown,
-                            **how)
+        parser.add_argument("--" + name.replace("_", "-"), default=argparse.SUPPRESS, help=help_text, **how)
     return parser
 
 def seed_list(text):

@@ -183,8 +183,8 @@ def print_tables(runs, settings):
             cells.append(f"{median} ({spread}), {max(r['components'] for r in mine)}")
         truth = next(r["truth"] for r in runs if r["input"] == name)
         on_grid = sorted({r["truth_on_grid"] for r in runs if r["input"] == name and "truth_on_grid" in r})
-        grid = "-".join(str(n) for n in dict.fromkeys([on_grid[0], on_grid[-1]])) if on_grid else ""
-        grid = grid and f"; {grid} on the grid"
+        lo, hi = (on_grid[0], on_grid[-1]) if on_grid else (None, None)
+        grid = "" if lo is None else f"; {lo} on the grid" if lo == hi else f"; {lo}-{hi} on the grid"
         print(f"| {name} ({truth}{grid}) | " + " | ".join(cells) + " |")
 
 

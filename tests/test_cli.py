@@ -306,7 +306,7 @@ def test_the_help_texts_quote_the_values_the_presets_fill_in():
     assert {("w_surface", "hotspot"), ("w_heat", "siren"), ("alpha", "sine"), ("sp_frac", "none")} <= checked
 
 
-def test_a_new_schedule_is_one_function_and_one_table_entry(monkeypatch, tmp_path):
+def test_a_new_schedule_is_one_function_and_one_table_entry(monkeypatch, sphere_xyz):
     """Tutorial exercise 3: `linear` added at run time, a function and an entry in SCHEDULES, is a
     --noise choice with its defaults in --help, and a short fit runs with alpha falling linearly
     over its SP phase (checked against the formula, not against sp_alpha)."""
@@ -317,9 +317,7 @@ def test_a_new_schedule_is_one_function_and_one_table_entry(monkeypatch, tmp_pat
     assert (s.noise, s.alpha, s.sp_frac) == ("linear", 0.3, 0.4)
     helps = {action.dest: action.help for action in sp_sdf.make_parser()._actions}
     assert "linear 0.3" in helps["alpha"] and "linear 0.4" in helps["sp_frac"]
-    points = torch.rand(50, 3) * 2 - 1
-    cloud = sp_sdf.PointCloud(points.numpy(), (points / points.norm(dim=1, keepdim=True)).numpy(), 0, 1.0)
-    _, log = sp_sdf.train(cloud, dataclasses.replace(s, device="cpu"), progress=False)
+    _, log = sp_sdf.train(sp_sdf.load_input(sphere_xyz, s), dataclasses.replace(s, device="cpu"), progress=False)
     assert [row["alpha"] for row in log] == pytest.approx([0.3 * (1 - step / 4) if step < 4 else 0.0
                                                            for step in range(10)])
     with pytest.raises(sp_sdf.UserError, match="--noise.*linear"):  # and without it an unknown name

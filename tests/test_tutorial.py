@@ -243,7 +243,7 @@ def test_the_tutorial_quotes_what_its_snippets_print(needs, experiment, capsys, 
     """Each number a snippet prints is in the tutorial's text (a trained fields' snippet needs
     today's runs of its experiment in out/tutorial/, made by make_figures.py)."""
     snippet = next(s for s in code_blocks("tutorial.md", "python") if needs in s)
-    runs = make_figures.EXPERIMENTS[experiment]["runs"].values() if experiment else []
+    runs = make_figures.EXPERIMENTS[experiment]["runs"].values()
     if not all(make_figures.is_current(c, place()) for c in runs):
         pytest.skip(f"today's runs of {experiment} are not in out/tutorial/")
     monkeypatch.chdir(ROOT)
