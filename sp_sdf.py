@@ -66,22 +66,26 @@ def knob(default, help, choices=None, ge=None, gt=None, le=None):
 @dataclasses.dataclass
 class Settings:
     # training
-    iters: int = knob(500, "training steps (the report: 500)", ge=1)
-    batch: int = knob(10_000, "surface points per step, as many off-surface ones (the report: 250k)", ge=1)
+    # a None here and below is filled in by the presets (SETUPS, LOSS_PRESETS, SCHEDULES): each fills the
+    # knobs left open, first --preset's, then its --loss's, then that loss's --noise's
+    preset: str = knob("cpu", "a whole setup: cpu, our defaults; report, the report's setup as written; "
+                              "paper, the official code's (README)")
+    iters: int | None = knob(None, "training steps", ge=1)
+    batch: int | None = knob(None, "surface points per step, as many off-surface ones (the report: 250k)", ge=1)
     chunk: int = knob(2 ** 15, "points evaluated at once: memory grows with this, not with --batch", ge=1)
     # the official code's 1e-4 suits its 8000 steps of 250k points
-    lr: float = knob(1e-3, "Adam learning rate of the MLP", gt=0)
+    lr: float | None = knob(None, "Adam learning rate of the MLP", gt=0)
     lr_table: float | None = knob(None, "the hash table's Adam learning rate", gt=0)
     # a constant rate leaves Adam's last steps, noise and all, in the surface as grain: let it settle
-    lr_decay: float = knob(0.4, "share of training, at the end, over which both learning rates fall along a "
+    lr_decay: float | None = knob(None, "share of training, at the end, over which both learning rates fall along a "
                                 "half cosine to --lr-floor times their start (0: constant)", ge=0, le=1)
     lr_floor: float = knob(0.01, "the learning rates at the last step, a fraction of their start", gt=0, le=1)
     seed: int = knob(0, "random seed: the same seed repeats a run on the same machine, to rounding",
                      ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
-    # losses (6) and (10); a None here or in lr_table is filled in by the loss's preset (LOSS_PRESETS, below)
-    loss: str = knob("siren-heat", "siren-heat: (6) with the heat loss (9) as the off-surface loss (5); "
-                     "siren: (6); hotspot: (10), without normals")
+    # losses (6) and (10)
+    loss: str | None = knob(None, "siren-heat: (6) with the heat loss (9) as the off-surface loss (5); "
+                            "siren: (6); official: the official SP code's (6); hotspot: (10), without normals")
     w_surface: float | None = knob(None, "weight of the surface loss (2)", ge=0)
     w_normal: float | None = knob(None, "weight of the normal loss (3)", ge=0)
     w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first", ge=0)
@@ -89,7 +93,7 @@ class Settings:
     w_heat: float | None = knob(None, "weight of the heat loss (9) at first", ge=0)
     normal_form: str = knob("cos", "the normal loss (3) as 1 - cos(grad f, n), the official code's, or as "
                                    "1 - grad f . n, the report's formula", choices=("cos", "dot"))
-    eikonal_form: str = knob("abs", "the eikonal loss (4) as | |grad f| - 1 |, the report's, or its square, "
+    eikonal_form: str | None = knob(None, "the eikonal loss (4) as | |grad f| - 1 |, the report's, or its square, "
                                     "the official code's", choices=("abs", "square"))
     gamma: float = knob(100.0, "decay of the off-surface loss (5): exp(-gamma |f|)", gt=0)
     heat_lambda: float | None = knob(None, "lambda of the heat loss (9) at first", gt=0)
@@ -105,8 +109,7 @@ class Settings:
                                             "(the rest uniform)", ge=0, le=1)
     off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis", gt=0, le=2)
     importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density")
-    # stochastic preconditioning: noise names an entry of SCHEDULES (below, with SP), which fills alpha and
-    # sp_frac where they are None
+    # stochastic preconditioning: noise names an entry of SCHEDULES (below, with SP)
     noise: str | None = knob(None, "SP schedule of alpha")
     alpha: float | None = knob(None, "SP noise standard deviation at the start, a fraction of the diagonal", ge=0)
     sp_frac: float | None = knob(None, "fraction of training with SP noise, after which alpha is 0", ge=0, le=1)
@@ -116,16 +119,16 @@ class Settings:
     # the field; 2^16 table rows, not the official 2^19: a step 1.4 times faster, for a few more specks (README)
     levels: int = knob(16, "hash-grid levels", ge=1)
     features: int = knob(2, "features per level", ge=1)
-    log2_table: int = knob(16, "log2 of the hash-table rows per level (the official code: 19)", ge=4, le=24)
+    log2_table: int | None = knob(None, "log2 of the hash-table rows per level (the official code: 19)", ge=4, le=24)
     base_res: int = knob(16, "grid resolution of the coarsest level", ge=1)
     finest_res: int = knob(2048, "grid resolution of the finest level", ge=1, le=2 ** 16)
     smoothstep: bool = knob(False, "interpolate with smoothstep t^2(3-2t), which makes grad f continuous")
     fast: bool = knob(True, "FastSDFField; --no-fast: the plain SDFField, the same computation, slower")
-    hidden: int = knob(64, "MLP width", ge=1)
-    layers: int = knob(2, "MLP hidden layers", ge=1)
-    skip: int = knob(0, "hidden layer that gets the input again (0: none; the paper preset: 4)", ge=0)
+    hidden: int | None = knob(None, "MLP width", ge=1)
+    layers: int | None = knob(None, "MLP hidden layers", ge=1)
+    skip: int | None = knob(None, "hidden layer that gets the input again (0: none)", ge=0)
     activation: str = knob("softplus", "softplus (beta 100) or relu, (7)-(8)", choices=("softplus", "relu"))
-    weight_norm: bool = knob(False, "weight normalisation, W = g V / |V|, of every layer (the official code)")
+    weight_norm: bool | None = knob(None, "weight normalisation, W = g V / |V|, of every layer (the official code)")
     # 0.1 as the official code: the untrained field then has no inside (geometric_init), hence no false one
     init_radius: float = knob(0.1, "the untrained field is about the SDF of a sphere of this radius", gt=0)
     # data and output
@@ -141,7 +144,7 @@ class Settings:
     samples: int = knob(100_000, "points sampled for each metric", ge=1, le=10_000_000)
 
     def __post_init__(self):
-        for chooser, table in PRESET_TABLES.items():  # the loss first: it names the schedule
+        for chooser, table in PRESET_TABLES.items():  # in order: a setup names its loss, a loss its schedule
             if (choice := getattr(self, chooser)) not in table:
                 raise ValueError(f"--{chooser} must be one of {', '.join(table)}, got {choice!r}")
             for name, value in table[choice].items():
@@ -156,21 +159,37 @@ class Settings:
         if self.finest_res < self.base_res:
             raise ValueError(f"--finest-res must be >= --base-res ({self.base_res}), got {self.finest_res}")
 
-# The report's weights for (6); for (10) HotSpot's, with heat 40 (its 20 weighs two estimates of (9)),
-# eikonal 3 and no SP (tutorial, 6). The default is (6) with (9) for (5): (5) cannot move a false surface
-# (it pushes f from 0 on both sides), (9) can; beside (9) the eikonal weight grows tenfold once SP is over,
-# or f stays flat (|grad f| 0.5 to 0.6) by the surface. The table's rate: 1e-3 for (6), 3e-3 for (10)
-# (tutorial, 7). The ramps and holds are loss_weights' schedules.
+# --preset: whole setups. cpu, ours: a field and batch sized for a CPU, rates that settle at the end. report,
+# the report's setup as written on our CPU-sized field (loss (6), SP exp from 2 % over the first third, 500
+# steps, rates constant as in the official code it ran). paper, the official code's whole GPU setup, with its
+# loss and SP: alpha 0.02 of its [0, 1] cube (2.1 % of the diagonal) over the first quarter.
+CPU = dict(iters=500, batch=10_000, lr=1e-3, lr_decay=0.4, log2_table=16, hidden=64, layers=2, skip=0,
+           weight_norm=False, loss="siren-heat")
+SETUPS = {
+    "cpu": CPU,
+    "report": dict(CPU, loss="siren", alpha=0.02, sp_frac=1 / 3, lr_decay=0.0),
+    "paper": dict(iters=8000, batch=250_000, lr=1e-4, lr_table=1e-4, lr_decay=0.0, log2_table=19, hidden=256,
+                  layers=6, skip=4, weight_norm=True, loss="official", alpha=0.021, sp_frac=0.25),
+}
+
+# The report's weights for (6); the official code squares its eikonal residual and weighs it 50. For (10)
+# HotSpot's, with heat 40 (its 20 weighs two estimates of (9)), eikonal 3 and no SP (tutorial, 6). The default
+# is (6) with (9) for (5): (5) cannot move a false surface (it pushes f from 0 on both sides), (9) can; beside
+# (9) the eikonal weight grows tenfold once SP is over, or f stays flat (|grad f| 0.5 to 0.6) by the surface.
+# The table's rate: 1e-3 for (6), 3e-3 for (10) (tutorial, 7). The ramps and holds are loss_weights' schedules.
 LOSS_PRESETS = {
-    "siren-heat": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=0.0, w_heat=40.0, heat_lambda=3.0,
-                       eikonal_ramp=10.0, eikonal_hold=0.5, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
-                       lambda_hold=0.2, off_gaussian=0.5, noise="exp", lr_table=1e-3),
-    "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, w_offsurface=1e2, w_heat=0.0, heat_lambda=15.0,
-                  eikonal_ramp=1.0, eikonal_hold=1.0, heat_ramp=1.0, heat_hold=1.0, lambda_ramp=1.0,
-                  lambda_hold=1.0, off_gaussian=0.0, noise="exp", lr_table=1e-3),
-    "hotspot": dict(w_surface=350.0, w_normal=0.0, w_eikonal=3.0, w_offsurface=0.0, w_heat=40.0, heat_lambda=3.0,
-                    eikonal_ramp=10.0, eikonal_hold=0.2, heat_ramp=0.1, heat_hold=0.8, lambda_ramp=10.0,
-                    lambda_hold=0.2, off_gaussian=0.5, noise="none", lr_table=3e-3),
+    "siren-heat": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_form="abs", w_offsurface=0.0, w_heat=40.0,
+                       heat_lambda=3.0, eikonal_ramp=10.0, eikonal_hold=0.5, heat_ramp=0.1, heat_hold=0.8,
+                       lambda_ramp=10.0, lambda_hold=0.2, off_gaussian=0.5, noise="exp", lr_table=1e-3),
+    "siren": dict(w_surface=3e3, w_normal=1e2, w_eikonal=5.0, eikonal_form="abs", w_offsurface=1e2, w_heat=0.0,
+                  heat_lambda=15.0, eikonal_ramp=1.0, eikonal_hold=1.0, heat_ramp=1.0, heat_hold=1.0,
+                  lambda_ramp=1.0, lambda_hold=1.0, off_gaussian=0.0, noise="exp", lr_table=1e-3),
+    "official": dict(w_surface=3e3, w_normal=1e2, w_eikonal=50.0, eikonal_form="square", w_offsurface=1e2,
+                     w_heat=0.0, heat_lambda=15.0, eikonal_ramp=1.0, eikonal_hold=1.0, heat_ramp=1.0, heat_hold=1.0,
+                     lambda_ramp=1.0, lambda_hold=1.0, off_gaussian=0.0, noise="constant", lr_table=1e-3),
+    "hotspot": dict(w_surface=350.0, w_normal=0.0, w_eikonal=3.0, eikonal_form="abs", w_offsurface=0.0, w_heat=40.0,
+                    heat_lambda=3.0, eikonal_ramp=10.0, eikonal_hold=0.2, heat_ramp=0.1, heat_hold=0.8,
+                    lambda_ramp=10.0, lambda_hold=0.2, off_gaussian=0.5, noise="none", lr_table=3e-3),
 }
 
 # ----------------------------------------------------------------------------
@@ -414,7 +433,7 @@ SCHEDULES = {
     "constant": dict(alpha_at=constant, alpha=0.02, sp_frac=1 / 3),
     "sine": dict(alpha_at=sine, alpha=0.4, sp_frac=0.5),
 }
-PRESET_TABLES = dict(loss=LOSS_PRESETS, noise=SCHEDULES)  # the knobs that name a preset, and its table
+PRESET_TABLES = dict(preset=SETUPS, loss=LOSS_PRESETS, noise=SCHEDULES)  # the knobs that name presets, in order
 
 def sp_alpha(step, s: Settings):
     """alpha at a training step. Every schedule stops at the end of the SP phase: alpha is exactly 0
@@ -1210,29 +1229,23 @@ def check_knob(f, value):
         if m[key] is not None and not holds(value, m[key]):
             raise ValueError(f"{opt} must be {sign} {m[key]:.12g}, got {value:.12g}")
 
-# --preset: report, the report's setup as written (loss (6), SP exp from 2 % over the first third, 500
-# steps; rates constant, as in the official code it ran); paper, the official code's whole GPU setup, its
-# loss (6) with the eikonal term squared and weighted 50, SP: alpha 0.02 of its [0, 1] cube (2.1 % of the
-# diagonal) over the first quarter. Its loss's and schedule's knobs apply where a run keeps them.
-PRESETS = {
-    "cpu": {},
-    "report": dict(loss="siren", noise="exp", alpha=0.02, sp_frac=1 / 3, iters=500, lr_decay=0.0),
-    "paper": dict(hidden=256, layers=6, skip=4, batch=250_000, iters=8000, lr=1e-4, lr_table=1e-4,
-                  lr_decay=0.0, log2_table=19, weight_norm=True, loss="siren", w_eikonal=50.0,
-                  eikonal_form="square", noise="constant", alpha=0.021, sp_frac=0.25),
-}
-PRESET_GROUPS = dict(loss=("loss", "w_eikonal", "eikonal_form"), noise=("noise", "alpha", "sp_frac"))
-
 def preset_values(name):
     """The values the presets give a knob they fill in, for its help: '[hotspot 350, else 3000]', where
-    "else" is the value that two or more of them share."""
-    table = next(t for t in PRESET_TABLES.values() if name in next(iter(t.values())))
-    values = {choice: preset[name] for choice, preset in table.items()}
-    show = lambda v: v if isinstance(v, str) else format(v, ".4g")
-    common = statistics.mode(values.values())  # the most frequent (the first, on a tie)
-    shared = list(values.values()).count(common) > 1
-    named = [f"{c} {show(v)}" for c, v in values.items() if not (shared and v == common)]
-    return "[" + ", ".join(named + ([f"else {show(common)}"] if shared else [])) + "]"
+    "else" is the value that two or more of them share; '[paper 0.0001; hotspot 0.003, else 0.001]' where
+    setups fill it in before the losses."""
+    show = lambda v: format(v, ".4g") if isinstance(v, float) else str(v)
+    brackets = []
+    for table in PRESET_TABLES.values():
+        values = {choice: preset[name] for choice, preset in table.items() if name in preset}
+        if len(values) < len(table):  # some setups only: those that do
+            brackets.append(", ".join(f"{c} {show(v)}" for c, v in values.items()))
+        elif values:
+            common = statistics.mode(values.values())  # the most frequent (the first, on a tie)
+            shared = list(values.values()).count(common) > 1
+            named = [f"{c} {show(v)}" for c, v in values.items() if not (shared and v == common)]
+            brackets.append(", ".join(named + ([f"else {show(common)}"] if shared else [])))
+            break  # every choice of this table fills it: later tables never do
+    return "[" + "; ".join(b for b in brackets if b) + "]"
 
 class ArgumentParser(argparse.ArgumentParser):
     def error(self, message):  # one line, no usage block: the bad-input contract
@@ -1254,10 +1267,6 @@ def make_parser():
     parser.add_argument("--seeds", type=seed_list, metavar="S,S",
                         help="each run once per seed (0,1,2; one number n: seeds 0 to n-1), into "
                              "RUN/seedS/; metrics.json and compare.md give each metric's median and range")
-    parser.add_argument("--preset", choices=PRESETS, default="cpu",
-                        help="cpu: the defaults below; report: the report's setup, "
-                             + json.dumps(PRESETS["report"]) + "; paper: the official code's, "
-                             + json.dumps(PRESETS["paper"]) + " (default: cpu)")
     for setting in dataclasses.fields(Settings):
         name, meta, default = setting.name, setting.metadata, setting.default
         choices = meta["choices"] or (list(PRESET_TABLES[name]) if name in PRESET_TABLES else None)
@@ -1265,7 +1274,7 @@ def make_parser():
         # a knob that a preset fills in (default None) names each preset's value in its help
         help_text = meta["help"].replace("%", "%%") + " " + (
             preset_values(name) if default is None else f"(default: {shown})")
-        kind = str if choices else float if default is None else setting.type
+        kind = str if choices else setting.type.__args__[0] if default is None else setting.type  # T | None: T
         how = dict(action=argparse.BooleanOptionalAction) if kind is bool else dict(  # bool: --x and --no-x
             type=kind, choices=choices, metavar=None if choices else kind.__name__.upper())
         parser.add_argument("--" + name.replace("_", "-"), default=argparse.SUPPRESS, help=help_text, **how)
@@ -1286,14 +1295,12 @@ def parse_args(argv):
     """The runs of a command line ({name: Settings}: "run", or those of --compare), the seeds of
     --seeds (None without), the input, the output folder and the ground-truth mesh."""
     args = vars(make_parser().parse_args(argv))
-    input_path, out, gt, preset, runs, seeds = (args.pop(k) for k in ("input", "out", "gt", "preset", "compare",
-                                                                      "seeds"))
+    input_path, out, gt, runs, seeds = (args.pop(k) for k in ("input", "out", "gt", "compare", "seeds"))
     if runs is not None and not runs:
         raise UserError("--compare: expected a comma-separated list of runs, got none")
     if seeds is not None and "seed" in args:
         raise UserError("--seeds and --seed: give one of them")
     knob_of = {**dict.fromkeys(SCHEDULES, "noise"), **dict.fromkeys(LOSS_PRESETS, "loss")}
-    preset = PRESETS[preset]
     variants, seen = {}, []
     if "poisson" in (runs or []) and importlib.util.find_spec("pymeshlab") is None:
         raise UserError("--compare poisson: screened Poisson comes from pymeshlab, which is not installed "
@@ -1313,14 +1320,8 @@ def parse_args(argv):
         if change in seen:
             raise UserError(f"--compare: {run_name!r} repeats a run; expected a list without repeats")
         seen.append(change)
-        # the preset's loss and SP knobs go with its loss and schedule; HotSpot runs without SP unless told
-        loss = change.get("loss", args.get("loss", preset.get("loss")))
-        chosen = dict(loss=loss, noise=change.get("noise", args.get(
-            "noise", None if loss == "hotspot" else preset.get("noise"))))
-        own = {k: v for k, v in preset.items()
-               if not any(k in keys and chosen[group] != preset.get(group) for group, keys in PRESET_GROUPS.items())}
         try:
-            variants[run_name] = Settings(**{**own, **args, **change})
+            variants[run_name] = Settings(**args, **change)
         except ValueError as e:
             raise UserError(f"--compare: {e}" if change else str(e))
     return variants, seeds, input_path, out or str(Path("out") / Path(input_path).stem), gt

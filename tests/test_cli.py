@@ -284,26 +284,29 @@ def test_a_real_full_disk(tmp_path, sphere_xyz):
 
 
 def test_the_help_texts_quote_the_values_the_presets_fill_in():
-    """A knob that a loss or schedule fills in says each one's value in its --help,
-    '[hotspot 350, else 3000]': parse those brackets from the help and compare them with the
-    Settings each loss or schedule gives, for every such knob under every loss and schedule."""
+    """A knob that the presets fill in says their values in its --help, '[hotspot 350, else 3000]' or,
+    where setups fill it first, '[paper 0.0001; hotspot 0.003, else 0.001]': parse those brackets from the
+    help and compare them with the Settings each setup, loss or schedule gives, for every such knob."""
     helps = {action.dest: action.help for action in sp_sdf.make_parser()._actions}
     checked = set()
     for f in dataclasses.fields(sp_sdf.Settings):
         if f.default is not None:
             continue
         bracket = helps[f.name].split("[")[1].split("]")[0]
-        named = dict(part.strip().split(" ", 1) for part in bracket.split(","))
-        chooser = "noise" if f.name in sp_sdf.SCHEDULES["exp"] else "loss"
-        for choice in sp_sdf.PRESET_TABLES[chooser]:
-            quoted = named[choice] if choice in named else named["else"]
-            actual = getattr(sp_sdf.Settings(**{chooser: choice}), f.name)
-            if isinstance(actual, str):
-                assert quoted == actual, (f.name, choice)
-            else:
-                assert actual == pytest.approx(float(Fraction(quoted)), rel=1e-3), (f.name, choice, quoted)
-            checked.add((f.name, choice))
-    assert {("w_surface", "hotspot"), ("w_heat", "siren"), ("alpha", "sine"), ("sp_frac", "none")} <= checked
+        for group in bracket.split(";"):
+            named = dict(part.strip().split(" ", 1) for part in group.split(","))
+            chooser = next(c for c, table in sp_sdf.PRESET_TABLES.items() if set(named) - {"else"} <= set(table))
+            for choice in sp_sdf.PRESET_TABLES[chooser] if "else" in named else named:
+                quoted = named[choice] if choice in named else named["else"]
+                actual = getattr(sp_sdf.Settings(**{chooser: choice}), f.name)
+                if isinstance(actual, (str, bool)):
+                    assert quoted == str(actual), (f.name, choice)
+                else:
+                    assert actual == pytest.approx(float(Fraction(quoted)), rel=1e-3), (f.name, choice, quoted)
+                checked.add((f.name, choice))
+    assert {("w_surface", "hotspot"), ("w_heat", "siren"), ("alpha", "sine"), ("sp_frac", "none"),
+            ("iters", "paper"), ("iters", "report"), ("lr_table", "paper"), ("lr_table", "hotspot"),
+            ("alpha", "report"), ("weight_norm", "cpu")} <= checked
 
 
 def test_a_new_schedule_is_one_function_and_one_table_entry(monkeypatch, sphere_xyz):
@@ -325,22 +328,19 @@ def test_a_new_schedule_is_one_function_and_one_table_entry(monkeypatch, sphere_
         sp_sdf.parse_args(["x.xyz", "--noise", "linear"])
 
 
-def test_the_paper_presets_noise_belongs_to_its_own_schedule():
-    """--preset paper holds the official constant schedule (alpha 2.1 %, first quarter);
-    another schedule, named or compared, keeps its own alpha and SP phase."""
+def test_a_setups_sp_strength_holds_for_every_schedule():
+    """--preset paper fills alpha (2.1 %) and its phase (the first quarter) before any schedule does, so
+    every schedule, named or compared, runs at that strength; an explicit --alpha wins; HotSpot runs
+    without SP, under a setup too, unless a schedule is named."""
     runs = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--compare", "constant,sine,exp"])[0]
-    assert [(s.alpha, s.sp_frac) for s in runs.values()] == [(0.021, 0.25), (0.4, 0.5), (0.2, 0.5)]
-    (sine,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--noise", "sine"])[0].values()
-    assert (sine.alpha, sine.sp_frac, sine.hidden) == (0.4, 0.5, 256)
+    assert [(s.noise, s.alpha, s.sp_frac, s.hidden) for s in runs.values()] == [
+        ("constant", 0.021, 0.25, 256), ("sine", 0.021, 0.25, 256), ("exp", 0.021, 0.25, 256)]
     (mine,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--alpha", "0.05"])[0].values()
     assert (mine.noise, mine.alpha, mine.sp_frac) == ("constant", 0.05, 0.25)
-    # HotSpot runs without SP, with the paper preset too, unless a schedule is named
-    losses = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--compare", "siren,hotspot"])[0]
-    assert [(s.noise, s.alpha, s.hidden) for s in losses.values()] == [("constant", 0.021, 256),
-                                                                       ("none", 0.0, 256)]
-    (hot,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--loss", "hotspot", "--noise",
-                                "constant"])[0].values()
-    assert (hot.noise, hot.alpha, hot.sp_frac) == ("constant", 0.021, 0.25)
+    losses = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--compare", "official,hotspot,hotspot+exp"])[0]
+    assert [s.noise for s in losses.values()] == ["constant", "none", "exp"]
+    cpu = sp_sdf.parse_args(["x.xyz", "--compare", "exp,sine"])[0]  # without a setup's: each schedule's own
+    assert [(s.alpha, s.sp_frac) for s in cpu.values()] == [(0.2, 0.5), (0.4, 0.5)]
 
 
 def test_compare_poisson_without_pymeshlab_names_the_install(tmp_path, capsys, sphere_xyz, monkeypatch):
@@ -360,18 +360,18 @@ def test_the_report_preset_is_the_reports_setup_as_written():
             "siren", 3e3, 1e2, 5.0, 1e2, 0.0, 100.0, 500)
         assert (s.eikonal_ramp, s.eikonal_form, s.lr_decay) == (1.0, "abs", 0.0)
     assert (runs["exp"].noise, runs["exp"].alpha, runs["exp"].sp_frac) == ("exp", 0.02, pytest.approx(1 / 3))
-    assert (runs["none"].noise, runs["none"].alpha) == ("none", 0.0)
+    assert runs["none"].noise == "none" and sp_sdf.sp_alpha(0, runs["none"]) == 0.0
 
 
 def test_the_paper_presets_loss_is_the_official_codes_and_belongs_to_it():
     """The official code: SIREN's weights, but the eikonal residual squared and weighted 5e1; a run
-    with another loss keeps that loss's own eikonal term."""
+    with another loss keeps that loss's own eikonal term, an explicit weight wins."""
     (paper,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper"])[0].values()
     assert (paper.loss, paper.w_surface, paper.w_normal, paper.w_offsurface, paper.w_eikonal,
-            paper.eikonal_form) == ("siren", 3e3, 1e2, 1e2, 50.0, "square")
+            paper.eikonal_form) == ("official", 3e3, 1e2, 1e2, 50.0, "square")
     runs = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--compare", "siren,hotspot,siren-heat"])[0]
     assert [(s.w_eikonal, s.eikonal_form, s.hidden) for s in runs.values()] == [
-        (50.0, "square", 256), (3.0, "abs", 256), (5.0, "abs", 256)]
+        (5.0, "abs", 256), (3.0, "abs", 256), (5.0, "abs", 256)]
     (mine,) = sp_sdf.parse_args(["x.xyz", "--preset", "paper", "--w-eikonal", "7"])[0].values()
     assert (mine.w_eikonal, mine.eikonal_form) == (7.0, "square")
 
