@@ -65,13 +65,14 @@ def knob(default, help, choices=None, ge=None, gt=None, le=None):
 
 @dataclasses.dataclass
 class Settings:
-    # training
-    # a None here and below is filled in by the presets (SETUPS, LOSS_PRESETS, SCHEDULES): each fills the
-    # knobs left open, first --preset's, then its --loss's, then that loss's --noise's
+    # A knob at None is open: __post_init__ fills it from three tables (below), each only where it is still None,
+    # in this order: SETUPS[preset], LOSS_PRESETS[loss], SCHEDULES[noise]. A setup names the loss, a loss the
+    # schedule; an option given wins. (So change preset, loss or noise with a new Settings, not dataclasses.replace.)
     preset: str = knob("cpu", "a whole setup: cpu, our defaults; report, the report's setup as written; "
                               "paper, the official code's (README)")
+    # training
     iters: int | None = knob(None, "training steps", ge=1)
-    batch: int | None = knob(None, "surface points per step, as many off-surface ones (the report: 250k)", ge=1)
+    batch: int | None = knob(None, "surface points per step, as many off-surface ones (the report's text: 250k)", ge=1)
     chunk: int = knob(2 ** 15, "points evaluated at once: memory grows with this, not with --batch", ge=1)
     # the official code's 1e-4 suits its 8000 steps of 250k points
     lr: float | None = knob(None, "Adam learning rate of the MLP", gt=0)
@@ -84,8 +85,8 @@ class Settings:
                      ge=0, le=2 ** 32 - 1)
     device: str = knob("auto", "auto picks cuda, then mps, then cpu", choices=("auto", "cpu", "cuda", "mps"))
     # losses (6) and (10)
-    loss: str | None = knob(None, "siren-heat: (6) with the heat loss (9) as the off-surface loss (5); "
-                            "siren: (6); official: the official SP code's (6); hotspot: (10), without normals")
+    loss: str | None = knob(None, "siren-heat: (6) with the heat loss (9) as the off-surface loss (5); siren: (6); "
+                            "official: the official SP code's (6), with SP constant; hotspot: (10), without normals")
     w_surface: float | None = knob(None, "weight of the surface loss (2)", ge=0)
     w_normal: float | None = knob(None, "weight of the normal loss (3)", ge=0)
     w_eikonal: float | None = knob(None, "weight of the eikonal loss (4) at first", ge=0)
@@ -109,7 +110,7 @@ class Settings:
                                             "(the rest uniform)", ge=0, le=1)
     off_sigma: float = knob(0.354, "standard deviation of that Gaussian, per axis", gt=0, le=2)
     importance: bool = knob(True, "weight the heat term's samples by uniform / sampling density")
-    # stochastic preconditioning: noise names an entry of SCHEDULES (below, with SP)
+    # stochastic preconditioning: noise names an entry of SCHEDULES (below, with SP); left open, the loss names it
     noise: str | None = knob(None, "SP schedule of alpha")
     alpha: float | None = knob(None, "SP noise standard deviation at the start, a fraction of the diagonal", ge=0)
     sp_frac: float | None = knob(None, "fraction of training with SP noise, after which alpha is 0", ge=0, le=1)
@@ -162,7 +163,8 @@ class Settings:
 # --preset: whole setups. cpu, ours: a field and batch sized for a CPU, rates that settle at the end. report,
 # the report's setup as written on our CPU-sized field (loss (6), SP exp from 2 % over the first third, 500
 # steps, rates constant as in the official code it ran). paper, the official code's whole GPU setup, with its
-# loss and SP: alpha 0.02 of its [0, 1] cube (2.1 % of the diagonal) over the first quarter.
+# loss and SP: alpha 0.02 of its [0, 1] cube (2.1 % of the diagonal) over the first quarter. A setup's alpha and
+# SP phase hold for whichever schedule runs under it.
 CPU = dict(iters=500, batch=10_000, lr=1e-3, lr_decay=0.4, log2_table=16, hidden=64, layers=2, skip=0,
            weight_norm=False, loss="siren-heat")
 SETUPS = {
