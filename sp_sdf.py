@@ -68,8 +68,7 @@ class Settings:
     # A knob at None is open: __post_init__ fills it from three tables (below), each only where it is still None,
     # in this order: SETUPS[preset], LOSS_PRESETS[loss], SCHEDULES[noise]. A setup names the loss, a loss the
     # schedule; an option given wins. (So change preset, loss or noise with a new Settings, not dataclasses.replace.)
-    preset: str = knob("cpu", "a whole setup: cpu, our defaults; report, the report's setup as written; "
-                              "paper, the official code's (README)")
+    preset: str = knob("cpu", "a whole setup: cpu, ours; report, the report's as written; paper, the official code's")
     # training
     iters: int | None = knob(None, "training steps", ge=1)
     batch: int | None = knob(None, "surface points per step, as many off-surface ones (the report's text: 250k)", ge=1)
@@ -160,11 +159,10 @@ class Settings:
         if self.finest_res < self.base_res:
             raise ValueError(f"--finest-res must be >= --base-res ({self.base_res}), got {self.finest_res}")
 
-# --preset: whole setups. cpu, ours: a field and batch sized for a CPU, rates that settle at the end. report,
-# the report's setup as written on our CPU-sized field (loss (6), SP exp from 2 % over the first third, 500
-# steps, rates constant as in the official code it ran). paper, the official code's whole GPU setup, with its
-# loss and SP: alpha 0.02 of its [0, 1] cube (2.1 % of the diagonal) over the first quarter. A setup's alpha and
-# SP phase hold for whichever schedule runs under it.
+# --preset: cpu, ours, a field and batch sized for a CPU, rates that settle at the end; report, the report's
+# setup as written on our field (loss (6), SP exp from 2 % over the first third, rates constant as in the official
+# code it ran); paper, the official code's GPU setup, its loss and SP (alpha 0.02 of its [0, 1] cube, 2.1 % of
+# the diagonal, over the first quarter). A setup's alpha and SP phase hold for whichever schedule runs under it.
 CPU = dict(iters=500, batch=10_000, lr=1e-3, lr_decay=0.4, log2_table=16, hidden=64, layers=2, skip=0,
            weight_norm=False, loss="siren-heat")
 SETUPS = {
@@ -216,8 +214,7 @@ class HashEncoding(nn.Module):
     interpolate those of its cell's 2^dim corners."""
     PRIMES = (1, 2654435761, 805459861)
 
-    def __init__(self, dim=3, levels=16, features=2, log2_table=16, base_res=16,
-                 finest_res=2048, smoothstep=False):
+    def __init__(self, dim=3, levels=16, features=2, log2_table=16, base_res=16, finest_res=2048, smoothstep=False):
         super().__init__()
         growth = math.exp((math.log(finest_res) - math.log(base_res)) / max(levels - 1, 1))
         # the 1e-6 guards floating point: 16 * growth**15 evaluates to 2047.9999...
@@ -270,8 +267,7 @@ class SDFField(nn.Module):
 
     def __init__(self, s: Settings, dim=3):
         super().__init__()
-        self.encoding = self.Encoding(dim, s.levels, s.features, s.log2_table, s.base_res, s.finest_res,
-                                      s.smoothstep)
+        self.encoding = self.Encoding(dim, s.levels, s.features, s.log2_table, s.base_res, s.finest_res, s.smoothstep)
         self.dim, self.skip = dim, s.skip
         in_dim = dim + self.encoding.out_dim
         self.hidden = nn.ModuleList()

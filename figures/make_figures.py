@@ -58,7 +58,8 @@ ARM = f"python sp_sdf.py $DATA/armadillo.obj {SIREN} {CONST}"
 COW = f"python sp_sdf.py $DATA/cow.obj {SIREN} {CONST}"
 DOG = f"python sp_sdf.py $DATA/robotdog.obj {SIREN} {CONST}"
 BUNNY = f"python sp_sdf.py $DATA/stanford-bunny.obj {SIREN} {CONST} --input-noise 0.01"
-CREATURE = f"python sp_sdf.py shapes/creature.xyz {SIREN} {CONST}"
+DRAGON = f"python sp_sdf.py $DATA/dragon.obj {SIREN} {CONST}"
+LUCY = f"python sp_sdf.py $DATA/lucy.obj {SIREN} {CONST}"
 STRETCHED_MESH = "out/tutorial/creature-stretched.ply"  # the catstretch's stand-in:
 STRETCH = 2.0  # the creature's mesh, twice as long
 STRETCHED = f"python sp_sdf.py {STRETCHED_MESH} {SIREN} {CONST}"
@@ -103,14 +104,17 @@ EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report"
         ("Fig. 3: the baseline's loss falls faster at first", "(curves)", "early", "baseline", "<", "SP"),
         ("Fig. 3: SP's loss ends below the baseline's", "(curves)", "total", "SP", "<", "baseline"),
     ]),
-    # the report's dragon and lucy are not at hand: the creature's thin parts stand in
-    "tail": dict(title="8.2 the creature for the dragon and lucy: Figs. 4-5", runs={
-        "baseline": f"{CREATURE} --noise none {OUT}creature-none",
-        "SP": f"{CREATURE} {RSP} {OUT}creature-sp",
-        "our SP": f"{CREATURE} {OUT}creature-exp",
+    "tail": dict(title="8.2 the dragon and lucy: Figs. 4-5", runs={
+        "dragon, baseline": f"{DRAGON} --noise none {OUT}dragon-none",
+        "dragon, SP": f"{DRAGON} {RSP} {OUT}dragon-sp",
+        "lucy, baseline": f"{LUCY} --noise none {OUT}lucy-none",
+        "lucy, SP": f"{LUCY} {RSP} {OUT}lucy-sp",
     }, report=[
-        ("Figs. 4-5: SP removes artifacts (Chamfer)", "(pictures)", "chamfer", "SP", "<", "baseline"),
-        ("... and false pieces", "(pictures)", "components", "SP", "<", "baseline"),
+        ("Fig. 4: SP removes the dragon's artifacts (Chamfer)", "(pictures)", "chamfer", "dragon, SP", "<",
+         "dragon, baseline"),
+        ("... and its false pieces", "(pictures)", "components", "dragon, SP", "<", "dragon, baseline"),
+        ("Fig. 5: SP removes lucy's artifact (Chamfer)", "(pictures)", "chamfer", "lucy, SP", "<", "lucy, baseline"),
+        ("... and her false pieces", "(pictures)", "components", "lucy, SP", "<", "lucy, baseline"),
     ]),
     "noisy": dict(title="8.3 the noisy bunny: Fig. 6", runs={
         "baseline": f"{BUNNY} --noise none {OUT}bunny-noisy-none",
