@@ -1235,15 +1235,17 @@ def preset_values(name):
     brackets = []
     for table in PRESET_TABLES.values():
         values = {choice: preset[name] for choice, preset in table.items() if name in preset}
+        if not values:
+            continue
         if len(values) < len(table):  # some setups only: those that do
             brackets.append(", ".join(f"{c} {show(v)}" for c, v in values.items()))
-        elif values:
-            common = statistics.mode(values.values())  # the most frequent (the first, on a tie)
-            shared = list(values.values()).count(common) > 1
-            named = [f"{c} {show(v)}" for c, v in values.items() if not (shared and v == common)]
-            brackets.append(", ".join(named + ([f"else {show(common)}"] if shared else [])))
-            break  # every choice of this table fills it: later tables never do
-    return "[" + "; ".join(b for b in brackets if b) + "]"
+            continue
+        common = statistics.mode(values.values())  # the most frequent (the first, on a tie)
+        shared = list(values.values()).count(common) > 1
+        named = [f"{c} {show(v)}" for c, v in values.items() if not (shared and v == common)]
+        brackets.append(", ".join(named + ([f"else {show(common)}"] if shared else [])))
+        break  # every choice of this table fills it: later tables never do
+    return "[" + "; ".join(brackets) + "]"
 
 class ArgumentParser(argparse.ArgumentParser):
     def error(self, message):  # one line, no usage block: the bad-input contract
