@@ -1,7 +1,7 @@
 """
 figures/make_figures.py: rerun every experiment of tutorial.md and redraw its figures and tables.
 
-    python figures/make_figures.py --data ../shared/data   # everything: about 30 minutes on 2 cores
+    python figures/make_figures.py --data ../shared/data   # everything: hours on 2 cores (section 8)
     python figures/make_figures.py --only sine             # one experiment
     python figures/make_figures.py --quick --out /tmp/q    # all of it in miniature: a minute
 
@@ -9,8 +9,9 @@ Each experiment is a list of sp_sdf.py command lines, the very ones tutorial.md 
 a list of the report's findings, each checked against our runs by a stated rule. `$DATA` in a
 command is the folder of the report's meshes (--data); an experiment whose mesh is not there
 is skipped with a message, and its tables stay as they were. Every command writes its own
-folder under out/tutorial/; a folder whose settings.json matches what its command asks for
-today, and is newer than its input, is reused (delete out/tutorial/ to rerun all). The runs
+folder under out/tutorial/ (with --seeds, a seedS/ in it for each seed); a run whose
+settings.json (every seed's) matches what its command asks for today, and is newer than its
+input, is reused (delete out/tutorial/ to rerun all). The runs
 go --jobs at a time (2), each in a process of its own; a run's numbers do not depend on what
 runs beside it. Then, per experiment, one figure (each run's mesh and its total loss:
 sp_sdf's plot_compare) and two Markdown tables, its runs and the report's findings beside
@@ -34,6 +35,7 @@ import os
 import re
 import shlex
 import shutil
+import statistics
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -49,27 +51,30 @@ import playground2d  # noqa: E402
 
 # The report's experiments use SIREN's losses (6), --loss siren, and its SP: exp from alpha
 # 0.02 over the first third; our default SP (0.2 over half) is shown beside it where it differs.
-# Section 8 holds the learning rates constant, as the official code does (CONST).
+# Section 8 holds the learning rates constant, as the official code does (CONST), and runs its fits
+# at three seeds (SEEDS), so that a finding is decided only where the seeds' ranges part (for now
+# not those of the robot dog, the dragon and lucy: seed 0 alone).
 SIREN = "--loss siren"
 RSP = "--alpha 0.02 --sp-frac 0.3333"
 CONST = "--lr-decay 0"
+SEEDS = "--seeds 0,1,2"
 OUT = "--out out/tutorial/"
-ARM = f"python sp_sdf.py $DATA/armadillo.obj {SIREN} {CONST}"
-COW = f"python sp_sdf.py $DATA/cow.obj {SIREN} {CONST}"
+ARM = f"python sp_sdf.py $DATA/armadillo.obj {SIREN} {CONST} {SEEDS}"
+COW = f"python sp_sdf.py $DATA/cow.obj {SIREN} {CONST} {SEEDS}"
 DOG = f"python sp_sdf.py $DATA/robotdog.obj {SIREN} {CONST}"
-BUNNY = f"python sp_sdf.py $DATA/stanford-bunny.obj {SIREN} {CONST} --input-noise 0.01"
+BUNNY = f"python sp_sdf.py $DATA/stanford-bunny.obj {SIREN} {CONST} {SEEDS} --input-noise 0.01"
 DRAGON = f"python sp_sdf.py $DATA/dragon.obj {SIREN} {CONST}"
 LUCY = f"python sp_sdf.py $DATA/lucy.obj {SIREN} {CONST}"
 STRETCHED_MESH = "out/tutorial/creature-stretched.ply"  # the catstretch's stand-in:
 STRETCH = 2.0  # the creature's mesh, twice as long
-STRETCHED = f"python sp_sdf.py {STRETCHED_MESH} {SIREN} {CONST}"
+STRETCHED = f"python sp_sdf.py {STRETCHED_MESH} {SIREN} {CONST} {SEEDS}"
 CAGE = "python sp_sdf.py shapes/cage.xyz"  # the default loss
-HOT = f"{CAGE} --loss hotspot {CONST}"
+HOT = f"{CAGE} --loss hotspot {CONST} {SEEDS}"
+CAGE8 = f"{CAGE} {SIREN} {CONST} {SEEDS}"  # the report's loss on the cage
 TORUS = f"python sp_sdf.py shapes/torus.xyz {SIREN}"
 
 EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report": [finding, ...]}
-    # A finding: (the report's words, its numbers, metric, run a, "<" or ">" or "~", run b):
-    # ours agrees when a's metric is below (above) b's, or, for "~", within a factor 1.5.
+    # A finding: (the report's words, its numbers, metric, run a, "<" or ">" or "~", run b), judged by verdict()
     "defaults": dict(title="6 the torus: our SP", runs={
         "the report's SP": f"{TORUS} {RSP} {OUT}torus-report-r01",
         "our SP": f"{TORUS} {OUT}torus-default",
@@ -135,11 +140,12 @@ EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report"
         ("... also with SP", "(pictures)", "chamfer", "ReLU + SP", ">", "Softplus + SP"),
     ]),
     "genus": dict(title="8.5 the cage for the vbunny: Table 2, Fig. 8", runs={
-        "SIREN": f"{CAGE} {SIREN} {CONST} --noise none {OUT}cage-none",
-        "SIREN + SP": f"{CAGE} {SIREN} {CONST} {RSP} {OUT}cage-sp",
-        "SIREN + our SP": f"{CAGE} {SIREN} {CONST} {OUT}cage-exp",
+        "SIREN": f"{CAGE8} --noise none {OUT}cage-none",
+        "SIREN + SP": f"{CAGE8} {RSP} {OUT}cage-sp",
+        "SIREN + our SP": f"{CAGE8} {OUT}cage-exp",
         "HotSpot": f"{HOT} {OUT}cage-hotspot",
         "HotSpot, 1000 steps": f"{HOT} --iters 1000 {OUT}cage-hotspot-1000",
+        "HotSpot, 10k steps": f"{HOT} --iters 10000 {OUT}cage-hotspot-10k",
         "HotSpot + our SP": f"{HOT} --noise exp {OUT}cage-hotspot-exp",
     }, report=[
         ("SP raises IoU", "0.248 / 0.144", "iou", "SIREN + SP", ">", "SIREN"),
@@ -147,10 +153,10 @@ EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report"
         ("... and lowers Hausdorff a little", "0.0797 / 0.0840", "hausdorff", "SIREN + SP", "<", "SIREN"),
         ("HotSpot at 1k steps: IoU above SP's", "0.280 / 0.248", "iou", "HotSpot, 1000 steps", ">",
          "SIREN + SP"),
-        ("HotSpot at 10k steps (ours: 1000): Chamfer below SP's", "0.000102 / 0.000572", "chamfer",
-         "HotSpot, 1000 steps", "<", "SIREN + SP"),
+        ("HotSpot at 10k steps: Chamfer below SP's", "0.000102 / 0.000572", "chamfer",
+         "HotSpot, 10k steps", "<", "SIREN + SP"),
         ("more steps help HotSpot (Chamfer; 10k against 1k)", "0.000102 / 0.000854", "chamfer",
-         "HotSpot, 1000 steps", "<", "HotSpot"),
+         "HotSpot, 10k steps", "<", "HotSpot, 1000 steps"),
     ]),
     "no-eikonal": dict(title="8.6 the cage: Fig. 9", runs={
         "HotSpot": f"{HOT} {OUT}cage-hotspot",
@@ -192,6 +198,8 @@ EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report"
         "baseline": f"{STRETCHED} --noise none {OUT}stretched-none",
         "SP (exp)": f"{STRETCHED} {RSP} {OUT}stretched-sp",
         "SP (sine)": f"{STRETCHED} --noise sine {OUT}stretched-sine",
+        "sine, alpha 0.21": f"{STRETCHED} --noise sine --alpha 0.21 {OUT}stretched-sine-021",
+        "sine over 1/3": f"{STRETCHED} --noise sine --sp-frac 0.3333 {OUT}stretched-sine-third",
     }, report=[
         ("Table 3: exp's total loss is below the baseline's", "3.53 / 4.63", "total", "SP (exp)", "<",
          "baseline"),
@@ -227,6 +235,8 @@ class Place:
         argv[0] = str(self.root / argv[0]) if argv[0].startswith("out/") else str(ROOT / argv[0])
         at = argv.index("--out") + 1
         argv[at] = str(self.root / argv[at])
+        if self.quick and "--seeds" in argv:
+            argv[argv.index("--seeds") + 1] = "1"  # a count: seed 0 alone, still in RUN/seed0/
         return argv + (QUICK if self.quick else [])
 
     def folder(self, command):
@@ -259,15 +269,25 @@ def settings_of(command, place):
     return dict(input=inp, **dataclasses.asdict(variants["run"]))
 
 
+def seed_folders(command, place):
+    """{seed: the folder of its run}: the command's own folder, or with --seeds each seedS/ in it."""
+    seeds = sp_sdf.parse_args(place.argv(command))[1]
+    if seeds is None:
+        return {settings_of(command, place)["seed"]: place.folder(command)}
+    return {seed: sp_sdf.run_folder(place.folder(command), "run", seed, seeds) for seed in seeds}
+
+
 def is_current(command, place):
-    """Did this command run, to the end, with today's settings, after its input last changed?"""
-    folder = place.folder(command)
-    settings, metrics, mesh = folder / "settings.json", folder / "metrics.json", folder / "mesh.ply"
-    if not all(p.is_file() for p in (settings, metrics, mesh)):
-        return False
+    """Did this command run, to the end (at every seed), with today's settings, after its input last changed?"""
     wanted = settings_of(command, place)
-    return (json.loads(settings.read_text()) == wanted
-            and settings.stat().st_mtime >= Path(wanted["input"]).stat().st_mtime)
+    for seed, folder in seed_folders(command, place).items():
+        settings = folder / "settings.json"
+        if not all((folder / name).is_file() for name in ("settings.json", "metrics.json", "mesh.ply")):
+            return False
+        if (json.loads(settings.read_text()) != dict(wanted, seed=seed)
+                or settings.stat().st_mtime < Path(wanted["input"]).stat().st_mtime):
+            return False
+    return (place.folder(command) / "metrics.json").is_file()  # with --seeds, the summary, written last
 
 
 @contextlib.contextmanager
@@ -282,8 +302,9 @@ def execute(command, place):
     folder. The previous run's outputs go first, so that a run cut short leaves nothing current."""
     folder = place.folder(command)
     folder.mkdir(parents=True, exist_ok=True)
-    for name in sp_sdf.OUTPUT_FILES:
-        (folder / name).unlink(missing_ok=True)
+    for run in {folder, *seed_folders(command, place).values()}:
+        for name in (*sp_sdf.OUTPUT_FILES, "compare.md", "compare.png"):  # those of --seeds too
+            (run / name).unlink(missing_ok=True)
     with output_to(folder / "log.txt"):
         try:
             sp_sdf.main(place.argv(command))
@@ -307,17 +328,46 @@ def early_loss(rows):
     return float(np.median([float(r["total"]) for r in rows[n // 10:max(n // 5, n // 10 + 1)]]))
 
 
-def result(command, place):
-    """What the tables need from one run: its metrics, final losses and sum of alpha."""
-    folder = place.folder(command)
+def seed_result(folder):
+    """What the tables need from one seed's run: its metrics, final losses and sum of alpha."""
     with open(folder / "losses.csv") as f:
         rows = list(csv.DictReader(f))
-    settings = json.loads((folder / "settings.json").read_text())
-    del settings["input"]  # a path on this machine
     metrics = json.loads((folder / "metrics.json").read_text())
     del metrics["train_seconds"]  # of a run beside another: not the time it takes alone
-    return dict(command=command, **metrics, **final_losses(rows), early=early_loss(rows),
-                sum_alpha=sum(float(r["alpha"]) for r in rows), settings=settings)
+    return dict(**metrics, **final_losses(rows), early=early_loss(rows), sum_alpha=sum(float(r["alpha"]) for r in rows))
+
+
+def result(command, place):
+    """A command's results: those of its one run, or with --seeds {"seeds": {seed: those of its run}}."""
+    folders = seed_folders(command, place)
+    settings = json.loads(next(iter(folders.values())).joinpath("settings.json").read_text())
+    del settings["input"]  # a path on this machine
+    found = {str(seed): seed_result(folder) for seed, folder in folders.items()}
+    if sp_sdf.parse_args(place.argv(command))[1] is None:
+        return dict(command=command, **found.popitem()[1], settings=settings)
+    return dict(command=command, seeds=found, settings=settings)
+
+
+def values(run, metric):
+    """The run's metric at each of its seeds (a list), or None where the run has no such number."""
+    runs = list(run["seeds"].values()) if "seeds" in run else [run]
+    return [r[metric] for r in runs] if metric in runs[0] else None
+
+
+def median_seed(run):
+    """The seed (a results.json key) of the run's median Chamfer, as sp_sdf's median_seed(); None
+    for a command without --seeds."""
+    if "seeds" not in run:
+        return None
+    return sorted(run["seeds"], key=lambda seed: run["seeds"][seed]["chamfer"])[(len(run["seeds"]) - 1) // 2]
+
+
+def cell(found, spec):
+    """One value (or the same at every seed) as it is; several, over seeds, as median (min-max)."""
+    if len(set(found)) == 1:
+        return format(found[0], spec)
+    found = sorted(found)
+    return f"{format(statistics.median(found), spec)} ({format(found[0], spec)}-{format(found[-1], spec)})"
 
 
 def options(command):
@@ -327,22 +377,35 @@ def options(command):
     return " ".join(argv[:at] + argv[at + 2:])
 
 
+TABLED = dict(chamfer=".4g", hausdorff=".3g", iou=".3f", components="g", sum_alpha=".3g", total=".3g",
+              surface=".3g", normal=".3g")  # the runs table's numbers, in its order
+
+
 def runs_table(runs):
     """The runs' settings, metrics, final losses and, for SP, the sum of alpha over the steps:
-    how much noise the run saw in all (alpha 0.02 for 100 steps: 2)."""
+    how much noise the run saw in all (alpha 0.02 for 100 steps: 2). Over seeds, median (min-max)."""
     lines = ["| run | options | Chamfer | Hausdorff | IoU | pieces | sum of alpha | total loss | surface "
              "| normal |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for label, r in runs.items():
         changed = options(r["command"])
-        cells = [f"`{changed}`" if changed else "the defaults", f"{r['chamfer']:.4g}", f"{r['hausdorff']:.3g}",
-                 f"{r['iou']:.3f}", str(r["components"]), f"{r['sum_alpha']:.3g}"]
-        cells += [f"{r[k]:.3g}" if k in r else "-" for k in ("total", "surface", "normal")]
+        cells = [f"`{changed}`" if changed else "the defaults"]
+        cells += ["-" if (found := values(r, k)) is None else cell(found, spec) for k, spec in TABLED.items()]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-def agrees(a, op, b):
-    return dict(zip("<>~", (a < b, a > b, b / 1.5 <= a <= 1.5 * b)))[op]
+VERDICTS = ("agrees", "disagrees", "within seed variation")
+
+
+def verdict(a, op, b):
+    """A finding's verdict from its two runs' values over the seeds (lists): a below b ("<") or above
+    it (">") agrees, or disagrees, only where the two ranges do not overlap; about as well ("~")
+    agrees where they overlap or the medians are within a factor 1.5 of each other."""
+    if op == "~":
+        near = 1 / 1.5 <= statistics.median(a) / statistics.median(b) <= 1.5
+        return VERDICTS[0] if near or (min(a) <= max(b) and min(b) <= max(a)) else VERDICTS[1]
+    low, high = (a, b) if op == "<" else (b, a)
+    return VERDICTS[0] if max(low) < min(high) else VERDICTS[1] if min(low) > max(high) else VERDICTS[2]
 
 
 METRIC_NAMES = dict(chamfer="Chamfer", hausdorff="Hausdorff", iou="IoU", components="pieces",
@@ -352,24 +415,27 @@ METRIC_NAMES = dict(chamfer="Chamfer", hausdorff="Hausdorff", iou="IoU", compone
 
 def report_table(findings, runs):
     """The report's findings beside ours: each compares one metric of two runs, a / b."""
-    lines = ["| the report | what is compared (a / b) | report | ours | agrees? |",
+    lines = ["| the report | what is compared (a / b) | report | ours | verdict |",
              "|---|---|---:|---:|---|"]
     for words, theirs, metric, a, op, b in findings:
-        va, vb = runs[a][metric], runs[b][metric]
-        ours = f"{va:.3g} / {vb:.3g}" if metric != "components" else f"{va} / {vb}"
-        lines.append(f"| {words} | {METRIC_NAMES[metric]}: {a} / {b} | {theirs} | {ours} | "
-                     f"{'yes' if agrees(va, op, vb) else 'no'} |")
+        va, vb = values(runs[a], metric), values(runs[b], metric)
+        ours = " / ".join(cell(v, "g" if metric == "components" else ".3g") for v in (va, vb))
+        lines.append(f"| {words} | {METRIC_NAMES[metric]}: {a} / {b} | {theirs} | {ours} | {verdict(va, op, vb)} |")
     return "\n".join(lines) + "\n"
 
 
 def summary_table(results):
-    """How many of each experiment's checks of the report's findings ours passes."""
-    lines = ["| experiment | checks | ours agrees |", "|---|---:|---:|"]
+    """How many of each experiment's checks of the report's findings get each verdict, and in all."""
+    lines = ["| experiment | checks | " + " | ".join(VERDICTS) + " |", "|---|---:|---:|---:|---:|"]
+    total = [0] * (1 + len(VERDICTS))
     for name, experiment in EXPERIMENTS.items():
         if name in results and experiment["report"]:
             runs = results[name]
-            yes = sum(agrees(runs[a][m], op, runs[b][m]) for _, _, m, a, op, b in experiment["report"])
-            lines.append(f"| {experiment['title']} | {len(experiment['report'])} | {yes} |")
+            found = [verdict(values(runs[a], m), op, values(runs[b], m)) for _, _, m, a, op, b in experiment["report"]]
+            counts = [len(found)] + [found.count(v) for v in VERDICTS]
+            total = [t + c for t, c in zip(total, counts)]
+            lines.append(f"| {experiment['title']} | " + " | ".join(map(str, counts)) + " |")
+    lines.append("| all | " + " | ".join(map(str, total)) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -383,11 +449,13 @@ def tables(results):
     return dict(out, summary=summary_table(results))
 
 
-def draw(name, place):
-    """The experiment's figure: each run's mesh and its total loss per step."""
+def draw(name, runs, place):
+    """The experiment's figure: each run's mesh and its total loss per step (over seeds, the median seed's)."""
     meshes, logs = {}, {}
     for label, command in EXPERIMENTS[name]["runs"].items():
-        folder = place.folder(command)
+        seed = median_seed(runs[label])
+        folder = seed_folders(command, place)[int(seed)] if seed is not None else place.folder(command)
+        label = label if seed is None else f"{label}, seed {seed}"
         with open(folder / "losses.csv") as f:
             logs[label] = list(csv.DictReader(f))
         meshes[label] = trimesh.load(folder / "mesh.ply", process=False)
@@ -570,7 +638,7 @@ def make(args):
             playground = pool.submit(run_playground, place)
         run_commands(todo, place, pool, args.jobs)
         results = collect_results(experiments, place)
-        for figure in [pool.submit(draw, name, place) for name in experiments]:
+        for figure in [pool.submit(draw, name, results[name], place) for name in experiments]:
             figure.result()
         found = tables(results) if experiments else {}
         if playground:

@@ -167,19 +167,52 @@ def test_every_finding_compares_two_runs_of_its_experiment():
             numbers = re.fullmatch(r"([\d.]+) / ([\d.]+)", theirs)
             assert numbers or theirs.startswith("("), (name, words)
             if numbers:
-                assert make_figures.agrees(float(numbers[1]), op, float(numbers[2])), (name, words)
+                assert make_figures.verdict([float(numbers[1])], op, [float(numbers[2])]) == "agrees", (name, words)
 
 
-def test_a_finding_agrees_by_its_rule():
-    """The "agrees?" column: a below b, above b, or within a factor 1.5 of it."""
-    runs = {"a": dict(chamfer=1.0, components=3), "b": dict(chamfer=2.0, components=3)}
+def test_a_finding_is_decided_only_where_the_seeds_ranges_part(monkeypatch):
+    """The verdict column and the summary's counts: a below (above) b agrees, or disagrees, only
+    where the two runs' ranges over the seeds do not overlap; "about as well" agrees where they
+    overlap or the medians are within a factor 1.5."""
+    def run(*chamfers):
+        return dict(command="", seeds={str(i): dict(chamfer=c, components=1) for i, c in enumerate(chamfers)})
+    runs = {"a": run(1.0, 1.1, 1.2), "b": run(1.3, 2.0, 2.5), "c": run(1.15, 3.0, 4.0), "d": run(1.5, 1.6, 1.7)}
     findings = [("x", "", "chamfer", "a", "<", "b"), ("y", "", "chamfer", "a", ">", "b"),
-                ("z", "", "chamfer", "a", "~", "b"), ("w", "", "components", "a", "<", "b")]
+                ("z", "", "chamfer", "a", "<", "c"), ("w", "", "chamfer", "a", "~", "b"),
+                ("v", "", "chamfer", "a", "~", "c"), ("u", "", "chamfer", "d", "~", "a"),
+                ("t", "", "components", "a", "<", "b")]
     rows = make_figures.report_table(findings, runs).splitlines()[2:]
-    assert [row.rstrip(" |").rsplit("| ", 1)[1] for row in rows] == ["yes", "no", "no", "no"]
-    assert "| 1 / 2 |" in rows[0] and "| 3 / 3 |" in rows[3]
-    runs["a"]["chamfer"] = 1.4
-    assert make_figures.report_table(findings[2:3], runs).splitlines()[2].endswith("| yes |")
+    assert [row.rstrip(" |").rsplit("| ", 1)[1] for row in rows] == [
+        "agrees", "disagrees", "within seed variation", "disagrees", "agrees", "agrees", "within seed variation"]
+    assert "| 1.1 (1-1.2) / 2 (1.3-2.5) |" in rows[0] and "| 1 / 1 |" in rows[6]
+    monkeypatch.setattr(make_figures, "EXPERIMENTS", {"e": dict(title="t", runs=runs, report=findings)})
+    assert make_figures.summary_table({"e": runs}).splitlines()[2:] == ["| t | 7 | 3 | 2 | 2 |", "| all | 7 | 3 | 2 | 2 |"]
+
+
+def test_a_run_at_several_seeds_is_current_only_once_every_seed_and_the_summary_are(tmp_path):
+    """make_figures reuses a --seeds run only when each seed's run is complete with today's
+    settings (its seed among them) and the summary metrics.json, written last, is there."""
+    q = make_figures.Place(tmp_path, tmp_path / "data")
+    command = "python sp_sdf.py shapes/torus.xyz --seeds 0,1 --out out/tutorial/t"
+    folders = make_figures.seed_folders(command, q)
+    assert folders == {seed: tmp_path / f"out/tutorial/t/seed{seed}" for seed in (0, 1)}
+    wanted = make_figures.settings_of(command, q)
+
+    def complete(folder, **change):  # seed `folder`'s run, with its settings changed by `change`
+        folders[folder].mkdir(parents=True, exist_ok=True)
+        (folders[folder] / "settings.json").write_text(json.dumps({**wanted, "seed": folder, **change}))
+        for name in ("metrics.json", "mesh.ply"):
+            (folders[folder] / name).write_text("{}")
+    complete(0)
+    assert not make_figures.is_current(command, q)  # seed 1 has not run
+    complete(1, seed=0)
+    assert not make_figures.is_current(command, q)  # seed 1's folder holds another seed's run
+    complete(1)
+    assert not make_figures.is_current(command, q)  # no summary yet
+    (tmp_path / "out/tutorial/t/metrics.json").write_text("{}")
+    assert make_figures.is_current(command, q)
+    complete(1, iters=7)
+    assert not make_figures.is_current(command, q)
 
 
 def test_make_figures_skips_what_the_data_folder_lacks(tmp_path, capsys):
