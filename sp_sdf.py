@@ -1129,21 +1129,21 @@ def plot_compare(meshes, logs, path, up="z"):
 
 COMPARED = dict(chamfer=".4g", hausdorff=".4g", iou=".4f", components="g", train_seconds=".1f")
 
+def median_range(values, spec):
+    """One value as it is; several (a metric over seeds) as their median (min-max), each formatted by spec."""
+    values = sorted(values)
+    if len(values) == 1:
+        return format(values[0], spec)
+    return f"{statistics.median(values):{spec}} ({values[0]:{spec}}-{values[-1]:{spec}})"
+
 def compare_table(results):
     """A Markdown table of the runs' metrics, like the report's Table 1 ('-' without a ground truth);
     a metric measured at several seeds (a list) as its median (min-max)."""
     lines = ["| method | Chamfer | Hausdorff | IoU | components | train s |",
              "|---|---:|---:|---:|---:|---:|"]
     for name, r in results.items():
-        cells = []
-        for metric, spec in COMPARED.items():
-            values = sorted(v if isinstance(v, list) else [v]) if (v := r.get(metric)) is not None else None
-            if values is None:
-                cells.append("-")
-            elif len(values) == 1:
-                cells.append(format(values[0], spec))
-            else:
-                cells.append(f"{statistics.median(values):{spec}} ({values[0]:{spec}}-{values[-1]:{spec}})")
+        cells = ["-" if (v := r.get(metric)) is None else median_range(v if isinstance(v, list) else [v], spec)
+                 for metric, spec in COMPARED.items()]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -343,7 +343,7 @@ def result(command, place):
     settings = json.loads(next(iter(folders.values())).joinpath("settings.json").read_text())
     del settings["input"]  # a path on this machine
     found = {str(seed): seed_result(folder) for seed, folder in folders.items()}
-    if sp_sdf.parse_args(place.argv(command))[1] is None:
+    if list(folders.values()) == [place.folder(command)]:  # no --seeds: the one run in the command's folder
         return dict(command=command, **found.popitem()[1], settings=settings)
     return dict(command=command, seeds=found, settings=settings)
 
@@ -363,11 +363,8 @@ def median_seed(run):
 
 
 def cell(found, spec):
-    """One value (or the same at every seed) as it is; several, over seeds, as median (min-max)."""
-    if len(set(found)) == 1:
-        return format(found[0], spec)
-    found = sorted(found)
-    return f"{format(statistics.median(found), spec)} ({format(found[0], spec)}-{format(found[-1], spec)})"
+    """A run's values over seeds as sp_sdf's compare.md shows them, once where every seed gives the same."""
+    return sp_sdf.median_range(found if len(set(found)) > 1 else found[:1], spec)
 
 
 def options(command):
