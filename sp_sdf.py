@@ -142,6 +142,7 @@ class Settings:
     up: str = knob("auto", "the previews' up axis; auto: y for an .obj (the OBJ convention), else z",
                    choices=("auto", "x", "y", "z"))
     samples: int = knob(100_000, "points sampled for each metric", ge=1, le=10_000_000)
+    pictures: bool = knob(True, "draw the PNGs; --no-pictures: the mesh, the numbers and the model only")
 
     def __post_init__(self):
         for chooser, table in PRESET_TABLES.items():  # in order: a setup names its loss, a loss its schedule
@@ -1337,16 +1338,18 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
     mesh = extract_mesh(evaluate_grid(field, s.resolution, s.lipschitz), cloud)
     print(f"meshed at {s.resolution}^3 in {time.perf_counter() - t0:.1f} s: "
           f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
-    values, (u, v, normal) = sdf_slice(field, cloud)
-    name = Path(input_path).name
-    write_outputs(Path(out), {  # the small files first, the model (the largest) last
+    writers = {  # the small files first, the model (the largest) last
         "settings.json": lambda tmp: write_json(tmp, dict(input=str(input_path), **dataclasses.asdict(s))),
         "losses.csv": lambda tmp: write_csv(tmp, log),
-        "mesh.ply": lambda tmp: mesh.export(tmp),
-        "losses.png": lambda tmp: plot_losses(log, tmp),
-        "slice.png": lambda tmp: plot_slice(values, tmp, f"{name}: f on the plane {normal} = 0", (u, v)),
-        "preview.png": lambda tmp: render_preview(mesh, tmp, name, preview_up(s, input_path)),
-        "model.pt": lambda tmp: save_model(field, tmp)})
+        "mesh.ply": lambda tmp: mesh.export(tmp)}
+    if s.pictures:
+        values, (u, v, normal) = sdf_slice(field, cloud)
+        name = Path(input_path).name
+        writers.update({
+            "losses.png": lambda tmp: plot_losses(log, tmp),
+            "slice.png": lambda tmp: plot_slice(values, tmp, f"{name}: f on the plane {normal} = 0", (u, v)),
+            "preview.png": lambda tmp: render_preview(mesh, tmp, name, preview_up(s, input_path))})
+    write_outputs(Path(out), dict(writers, **{"model.pt": lambda tmp: save_model(field, tmp)}))
     metrics = None
     if cloud.gt_mesh is not None:
         t0 = time.perf_counter()
@@ -1387,9 +1390,10 @@ def run_poisson(cloud: PointCloud, s: Settings, out, input_path):
     print(f"screened Poisson (depth {POISSON_DEPTH}, normals {normals}) in {seconds:.1f} s: {len(mesh.faces)} faces")
     writers = {"settings.json": lambda tmp: write_json(tmp, dict(input=str(input_path), method="screened Poisson",
                                                                  depth=POISSON_DEPTH, normals=normals, seed=s.seed)),
-               "mesh.ply": lambda tmp: mesh.export(tmp),
-               "preview.png": lambda tmp: render_preview(mesh, tmp, f"{Path(input_path).name}, screened Poisson",
-                                                         preview_up(s, input_path))}
+               "mesh.ply": lambda tmp: mesh.export(tmp)}
+    if s.pictures:
+        writers["preview.png"] = lambda tmp: render_preview(mesh, tmp, f"{Path(input_path).name}, screened Poisson",
+                                                            preview_up(s, input_path))
     metrics = None
     if cloud.gt_mesh is not None:
         metrics = dict(mesh_metrics(mesh, cloud.gt_mesh, s.samples), train_seconds=round(seconds, 1))
@@ -1437,9 +1441,10 @@ def compare(cloud: PointCloud, variants, out, input_path, seeds=None):
     middle = {(f"{name}, seed {median_seed(runs)}" if seeds else name): runs[median_seed(runs)]
               for name, runs in results.items()}
     up = preview_up(first, input_path)
-    writers = {"compare.md": lambda tmp: Path(tmp).write_text(table),
-               "compare.png": lambda tmp: plot_compare({k: r["mesh"] for k, r in middle.items()},
-                                                       {k: r["log"] for k, r in middle.items()}, tmp, up)}
+    writers = {"compare.md": lambda tmp: Path(tmp).write_text(table)}
+    if first.pictures:
+        writers["compare.png"] = lambda tmp: plot_compare({k: r["mesh"] for k, r in middle.items()},
+                                                          {k: r["log"] for k, r in middle.items()}, tmp, up)
     if seeds:
         summary = {name: {metric: dict(median=statistics.median(v), min=min(v), max=max(v),
                                        seeds=dict(zip(map(str, seeds), v))) for metric, v in m.items()}

@@ -29,6 +29,7 @@ out/tutorial/): it checks that everything runs, not what comes out.
 import contextlib
 import csv
 import dataclasses
+import hashlib
 import json
 import multiprocessing
 import os
@@ -52,8 +53,7 @@ import playground2d  # noqa: E402
 # The report's experiments use SIREN's losses (6), --loss siren, and its SP: exp from alpha
 # 0.02 over the first third; our default SP (0.2 over half) is shown beside it where it differs.
 # Section 8 holds the learning rates constant, as the official code does (CONST), and runs its fits
-# at three seeds (SEEDS), so that a finding is decided only where the seeds' ranges part (for now
-# not those of the robot dog, the dragon and lucy: seed 0 alone).
+# at three seeds (SEEDS), so that a finding is decided only where the seeds' ranges part.
 SIREN = "--loss siren"
 RSP = "--alpha 0.02 --sp-frac 0.3333"
 CONST = "--lr-decay 0"
@@ -61,10 +61,10 @@ SEEDS = "--seeds 0,1,2"
 OUT = "--out out/tutorial/"
 ARM = f"python sp_sdf.py $DATA/armadillo.obj {SIREN} {CONST} {SEEDS}"
 COW = f"python sp_sdf.py $DATA/cow.obj {SIREN} {CONST} {SEEDS}"
-DOG = f"python sp_sdf.py $DATA/robotdog.obj {SIREN} {CONST}"
+DOG = f"python sp_sdf.py $DATA/robotdog.obj {SIREN} {CONST} {SEEDS}"
 BUNNY = f"python sp_sdf.py $DATA/stanford-bunny.obj {SIREN} {CONST} {SEEDS} --input-noise 0.01"
-DRAGON = f"python sp_sdf.py $DATA/dragon.obj {SIREN} {CONST}"
-LUCY = f"python sp_sdf.py $DATA/lucy.obj {SIREN} {CONST}"
+DRAGON = f"python sp_sdf.py $DATA/dragon.obj {SIREN} {CONST} {SEEDS}"
+LUCY = f"python sp_sdf.py $DATA/lucy.obj {SIREN} {CONST} {SEEDS}"
 STRETCHED_MESH = "out/tutorial/creature-stretched.ply"  # the catstretch's stand-in:
 STRETCH = 2.0  # the creature's mesh, twice as long
 STRETCHED = f"python sp_sdf.py {STRETCHED_MESH} {SIREN} {CONST} {SEEDS}"
@@ -216,7 +216,7 @@ EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report"
 PLAYGROUND = "python playground2d.py --out out/tutorial/playground2d"
 # --quick: tiny runs whose field stays the initial sphere, made large enough for a 24^3 grid
 QUICK = ["--iters", "2", "--batch", "256", "--lr", "1e-9", "--lr-table", "1e-9", "--init-radius", "0.5",
-         "--resolution", "24", "--samples", "2000", "--mesh-points", "4000"]
+         "--resolution", "24", "--samples", "2000", "--mesh-points", "4000", "--no-pictures"]
 FINAL_STEPS = 50  # the tables' losses: the mean of the last 50 steps (one step's is noisy)
 RESULTS = "figures/results.json"
 
@@ -277,17 +277,31 @@ def seed_folders(command, place):
     return {seed: sp_sdf.run_folder(place.folder(command), "run", seed, seeds) for seed in seeds}
 
 
+INPUT_STAMP = "input.sha256"  # in a run's folder: the digest of the input it read
+
+
+def digest(path):
+    """The input's content as one string: a copied or re-downloaded input keeps its runs, an edited one not."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def same_settings(saved, wanted):
+    """A run's settings.json against today's settings: equal, but for knobs added since at their default."""
+    default = {f.name: f.default for f in dataclasses.fields(sp_sdf.Settings)}
+    return set(saved) <= set(wanted) and all(saved[k] == v if k in saved else default.get(k) == v
+                                              for k, v in wanted.items())
+
+
 def is_current(command, place):
-    """Did this command run, to the end (at every seed), with today's settings, after its input last changed?"""
+    """Did this command run, to the end (at every seed), with today's settings, on today's input?"""
     wanted = settings_of(command, place)
     for seed, folder in seed_folders(command, place).items():
-        settings = folder / "settings.json"
         if not all((folder / name).is_file() for name in ("settings.json", "metrics.json", "mesh.ply")):
             return False
-        if (json.loads(settings.read_text()) != dict(wanted, seed=seed)
-                or settings.stat().st_mtime < Path(wanted["input"]).stat().st_mtime):
+        if not same_settings(json.loads((folder / "settings.json").read_text()), dict(wanted, seed=seed)):
             return False
-    return (place.folder(command) / "metrics.json").is_file()  # with --seeds, the summary, written last
+    stamp = place.folder(command) / INPUT_STAMP  # written last, after the summary of --seeds
+    return stamp.is_file() and stamp.read_text() == digest(wanted["input"])
 
 
 @contextlib.contextmanager
@@ -303,7 +317,7 @@ def execute(command, place):
     folder = place.folder(command)
     folder.mkdir(parents=True, exist_ok=True)
     for run in {folder, *seed_folders(command, place).values()}:
-        for name in (*sp_sdf.OUTPUT_FILES, "compare.md", "compare.png"):  # those of --seeds too
+        for name in (*sp_sdf.OUTPUT_FILES, "compare.md", "compare.png", INPUT_STAMP):  # those of --seeds too
             (run / name).unlink(missing_ok=True)
     with output_to(folder / "log.txt"):
         try:
@@ -314,6 +328,7 @@ def execute(command, place):
     if status:
         last = (folder / "log.txt").read_text().strip().splitlines()[-1:] or [""]
         raise sp_sdf.UserError(f"{command} failed: {last[0]}")
+    (folder / INPUT_STAMP).write_text(digest(settings_of(command, place)["input"]))
 
 
 def final_losses(rows):

@@ -219,9 +219,12 @@ def test_compare_writes_one_row_per_variant_and_seeds_repeat_single_runs(sphere_
     truth.export(tmp_path / "sphere_gt.ply")
     out = tmp_path / "seeds"
     sp_sdf.main([str(sphere_xyz), "--out", str(out), "--compare", "none,sine", "--seeds", "0,2,5", *TINY])
-    sp_sdf.main([str(sphere_xyz), "--out", str(tmp_path / "one"), "--noise", "sine", "--seed", "2", *TINY])
-    # each seed's run is the single run with that --seed
+    sp_sdf.main([str(sphere_xyz), "--out", str(tmp_path / "one"), "--noise", "sine", "--seed", "2", "--no-pictures",
+                 *TINY])
+    # each seed's run is the single run with that --seed (--no-pictures leaves out its PNGs, and nothing else)
     assert (out / "sine" / "seed2" / "mesh.ply").read_bytes() == (tmp_path / "one" / "mesh.ply").read_bytes()
+    assert {p.name for p in (out / "sine" / "seed2").iterdir()} == set(sp_sdf.OUTPUT_FILES)
+    assert {p.name for p in (tmp_path / "one").iterdir()} == {n for n in sp_sdf.OUTPUT_FILES if not n.endswith(".png")}
     summary = json.loads((out / "metrics.json").read_text())
     rows = (out / "compare.md").read_text().strip().splitlines()
     assert len(rows) == 2 + 2 and [r.split("|")[1].strip() for r in rows[2:]] == ["none", "sine"]
@@ -236,5 +239,8 @@ def test_compare_writes_one_row_per_variant_and_seeds_repeat_single_runs(sphere_
         assert rows[variant].split("|")[2].strip() == f"{chamfer[1]:.4g} ({chamfer[0]:.4g}-{chamfer[2]:.4g})"
         assert (out / variant / "seed0" / "losses.csv").is_file()
     assert matplotlib.image.imread(out / "compare.png")[..., :3].std() > 0.05
+    sp_sdf.main([str(sphere_xyz), "--out", str(tmp_path / "bare"), "--compare", "none", "--no-pictures", *TINY])
+    assert sorted(p.name for p in (tmp_path / "bare").rglob("*") if p.is_file()) == [
+        "compare.md", "losses.csv", "mesh.ply", "metrics.json", "model.pt", "settings.json"]
     alphas = [float(r.split(",")[2]) for r in (out / "none" / "seed0" / "losses.csv").read_text().splitlines()[1:]]
     assert alphas == [0.0] * 12

@@ -2,10 +2,14 @@
 small, every function the tutorial cites exists, every command they give parses with
 today's command line, the tutorial shows every command figures/make_figures.py runs, and
 its tables hold the numbers make_figures.py saved."""
+import dataclasses
+import hashlib
 import importlib.util
 import json
+import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 
@@ -148,7 +152,7 @@ def test_the_tutorial_tables_hold_the_numbers_make_figures_saved():
         for label, r in results[name].items():  # made with today's defaults, too
             wanted = make_figures.settings_of(r["command"], place())
             del wanted["input"]
-            assert r["settings"] == wanted, f"{name}, {label}: run with other settings than today's"
+            assert make_figures.same_settings(r["settings"], wanted), f"{name}, {label}: run with other settings than today's"
     found, shown = make_figures.tables(results), blocks(read("tutorial.md"))
     assert set(found) == {*make_figures.EXPERIMENTS, "summary"}
     for name in found:
@@ -191,9 +195,11 @@ def test_a_finding_is_decided_only_where_the_seeds_ranges_part(monkeypatch):
 
 def test_a_run_at_several_seeds_is_current_only_once_every_seed_and_the_summary_are(tmp_path):
     """make_figures reuses a --seeds run only when each seed's run is complete with today's
-    settings (its seed among them) and the summary metrics.json, written last, is there."""
+    settings (its seed among them) and the stamp of its input, written last, matches the input."""
     q = make_figures.Place(tmp_path, tmp_path / "data")
-    command = "python sp_sdf.py shapes/torus.xyz --seeds 0,1 --out out/tutorial/t"
+    q.data.mkdir()
+    shutil.copy(ROOT / "shapes/torus.xyz", q.data / "t.xyz")
+    command = "python sp_sdf.py $DATA/t.xyz --seeds 0,1 --out out/tutorial/t"
     folders = make_figures.seed_folders(command, q)
     assert folders == {seed: tmp_path / f"out/tutorial/t/seed{seed}" for seed in (0, 1)}
     wanted = make_figures.settings_of(command, q)
@@ -208,11 +214,23 @@ def test_a_run_at_several_seeds_is_current_only_once_every_seed_and_the_summary_
     complete(1, seed=0)
     assert not make_figures.is_current(command, q)  # seed 1's folder holds another seed's run
     complete(1)
-    assert not make_figures.is_current(command, q)  # no summary yet
-    (tmp_path / "out/tutorial/t/metrics.json").write_text("{}")
+    assert not make_figures.is_current(command, q)  # no stamp yet
+    stamp = tmp_path / "out/tutorial/t" / make_figures.INPUT_STAMP
+    stamp.write_text(hashlib.sha256((ROOT / "shapes/torus.xyz").read_bytes()).hexdigest())
     assert make_figures.is_current(command, q)
+    os.utime(q.data / "t.xyz")  # the same input, copied again later: still current
+    assert make_figures.is_current(command, q)
+    with open(q.data / "t.xyz", "a") as f:
+        f.write("0 0 0 0 0 1\n")
+    assert not make_figures.is_current(command, q)  # an input that changed
+    shutil.copy(ROOT / "shapes/torus.xyz", q.data / "t.xyz")
     complete(1, iters=7)
     assert not make_figures.is_current(command, q)
+    default = dataclasses.asdict(sp_sdf.Settings())
+    older = {k: v for k, v in default.items() if k != "samples"}  # before the knob --samples was added
+    assert make_figures.same_settings(older, default)  # it changes nothing at its default
+    assert not make_figures.same_settings(older, dict(default, samples=7))
+    assert not make_figures.same_settings(dict(default, gone=1), default)  # a knob since removed
 
 
 def test_make_figures_skips_what_the_data_folder_lacks(tmp_path, capsys):
