@@ -200,6 +200,8 @@ EXPERIMENTS = {  # name: {"title": ..., "runs": {panel label: command}, "report"
         "SP (sine)": f"{STRETCHED} --noise sine {OUT}stretched-sine",
         "sine, alpha 0.21": f"{STRETCHED} --noise sine --alpha 0.21 {OUT}stretched-sine-021",
         "sine over 1/3": f"{STRETCHED} --noise sine --sp-frac 0.3333 {OUT}stretched-sine-third",
+        "exp, batch 40k": f"{STRETCHED} {RSP} --batch 40000 {OUT}stretched-sp-40k",  # towards the report's batch
+        "sine, batch 40k": f"{STRETCHED} --noise sine --batch 40000 {OUT}stretched-sine-40k",
     }, report=[
         ("Table 3: exp's total loss is below the baseline's", "3.53 / 4.63", "total", "SP (exp)", "<",
          "baseline"),
