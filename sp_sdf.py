@@ -1349,7 +1349,8 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
             "losses.png": lambda tmp: plot_losses(log, tmp),
             "slice.png": lambda tmp: plot_slice(values, tmp, f"{name}: f on the plane {normal} = 0", (u, v)),
             "preview.png": lambda tmp: render_preview(mesh, tmp, name, preview_up(s, input_path))})
-    write_outputs(Path(out), dict(writers, **{"model.pt": lambda tmp: save_model(field, tmp)}))
+    writers["model.pt"] = lambda tmp: save_model(field, tmp)
+    write_outputs(Path(out), writers)
     metrics = None
     if cloud.gt_mesh is not None:
         t0 = time.perf_counter()
