@@ -10,8 +10,8 @@ a list of the report's findings, each checked against our runs by a stated rule.
 command is the folder of the report's meshes (--data); an experiment whose mesh is not there
 is skipped with a message, and its tables stay as they were. Every command writes its own
 folder under out/tutorial/ (with --seeds, a seedS/ in it for each seed); a run whose
-settings.json (every seed's) matches what its command asks for today, and is newer than its
-input, is reused (delete out/tutorial/ to rerun all). The runs
+settings.json (every seed's) matches what its command asks for today, and whose input still
+has the digest it was run on (input.sha256), is reused (delete out/tutorial/ to rerun all). The runs
 go --jobs at a time (2), each in a process of its own; a run's numbers do not depend on what
 runs beside it. Then, per experiment, one figure (each run's mesh and its total loss:
 sp_sdf's plot_compare) and two Markdown tables, its runs and the report's findings beside

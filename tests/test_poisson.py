@@ -33,6 +33,9 @@ def test_compare_poisson_is_a_row_like_the_fits(sphere_xyz, tmp_path):
     assert sorted(p.name for p in (out / "poisson").iterdir()) == ["mesh.ply", "metrics.json", "preview.png",
                                                                    "settings.json"]
     assert (out / "compare.png").is_file()
+    sp_sdf.main([str(sphere_xyz), "--out", str(tmp_path / "bare"), "--compare", "poisson", "--no-pictures", *TINY])
+    assert sorted(p.name for p in (tmp_path / "bare").rglob("*") if p.is_file()) == [
+        "compare.md", "mesh.ply", "metrics.json", "settings.json"]
 
 
 @pytest.mark.slow

@@ -193,7 +193,7 @@ def test_a_finding_is_decided_only_where_the_seeds_ranges_part(monkeypatch):
     assert make_figures.summary_table({"e": runs}).splitlines()[2:] == ["| t | 7 | 3 | 2 | 2 |", "| all | 7 | 3 | 2 | 2 |"]
 
 
-def test_a_run_at_several_seeds_is_current_only_once_every_seed_and_the_summary_are(tmp_path):
+def test_a_run_at_several_seeds_is_current_only_once_every_seed_and_its_input_stamp_are(tmp_path):
     """make_figures reuses a --seeds run only when each seed's run is complete with today's
     settings (its seed among them) and the stamp of its input, written last, matches the input."""
     q = make_figures.Place(tmp_path, tmp_path / "data")
