@@ -58,14 +58,16 @@ def inputs(data):
     return found
 
 
-def fit(name, path, gt, options, seed, normals=True, threads=None):
-    """sp_sdf's whole run on one input (train, mesh, measure, draw) in a scratch folder; its
-    metrics, the volume against the ground truth's and the ground truth's pieces. Options may be
-    `--compare poisson` (screened Poisson); normals=False drops the input's normals."""
+def fit(name, path, gt, options, seed, normals=True, on_grid=True, threads=None):
+    """sp_sdf's whole run on one input (train, mesh, measure; no pictures, which nobody would see) in a
+    scratch folder; its metrics, the volume against the ground truth's and the ground truth's pieces,
+    with on_grid also on the grid (pieces_on_grid). Options may be `--compare poisson` (screened
+    Poisson); normals=False drops the input's normals."""
     if threads:
         sp_sdf.torch.set_num_threads(threads)
     sp_sdf.speed_up_cpu()  # as the command line does
-    argv = [str(path), *shlex.split(options), *shlex.split(EXTRA.get(name, "")), "--seed", str(seed)]
+    argv = [str(path), *shlex.split(options), *shlex.split(EXTRA.get(name, "")), "--seed", str(seed),
+            "--no-pictures"]
     (method, s), = sp_sdf.parse_args(argv)[0].items()
     cloud = sp_sdf.load_input(str(path), s)
     cloud.gt_mesh = sp_sdf.read_mesh(Path(gt))
@@ -77,7 +79,7 @@ def fit(name, path, gt, options, seed, normals=True, threads=None):
     truth.merge_vertices()  # OBJ files may repeat a vertex per face; components() needs them shared
     return dict(result["metrics"], input=name, settings=options, seed=seed, normals=normals,
                 volume=float(result["mesh"].volume / truth.volume), truth=sp_sdf.components(truth),
-                truth_on_grid=pieces_on_grid(truth, cloud, s.resolution))
+                **(dict(truth_on_grid=pieces_on_grid(truth, cloud, s.resolution)) if on_grid else {}))
 
 
 class ExactSDF(sp_sdf.torch.nn.Module):
