@@ -72,8 +72,9 @@ def method(row, condition, same):
     """A row's name in the tables: its options less the condition's, and the row it runs as, if another."""
     if row == POISSON:
         return "screened Poisson"
-    name = quality.label(options_of(row, condition).replace(CONDITIONS[condition][0], "").strip())
-    return name if same[row, condition] == row else f"{name} (= {quality.label(same[row, condition])})"
+    name = lambda r: quality.label(options_of(r, condition).replace(CONDITIONS[condition][0], "").strip())
+    mine, runs_as = name(row), name(same[row, condition])
+    return mine if mine == runs_as else f"{mine} (= {runs_as})"
 
 
 def verdict(ours, poisson):
