@@ -128,6 +128,12 @@ def number(x):
     return np.format_float_positional(x, precision=3, fractional=False, trim="-")
 
 
+def median_cell(values):
+    """The values' median (min-max), three significant digits each: one cell of the short tables."""
+    values = sorted(values)
+    return f"{number(statistics.median(values))} ({number(values[0])}-{number(values[-1])})"
+
+
 def label(options):
     return options or "default"
 
@@ -180,9 +186,7 @@ def print_tables(runs, settings):
             if not mine:
                 cells.append("-")
                 continue
-            chamfer = sorted(r["chamfer"] for r in mine)
-            median, spread = number(statistics.median(chamfer)), f"{number(chamfer[0])}-{number(chamfer[-1])}"
-            cells.append(f"{median} ({spread}), {max(r['components'] for r in mine)}")
+            cells.append(f"{median_cell(r['chamfer'] for r in mine)}, {max(r['components'] for r in mine)}")
         truth = next(r["truth"] for r in runs if r["input"] == name)
         on_grid = sorted({r["truth_on_grid"] for r in runs if r["input"] == name and "truth_on_grid" in r})
         lo, hi = (on_grid[0], on_grid[-1]) if on_grid else (None, None)

@@ -35,12 +35,16 @@ CONDITIONS = {  # name: (sp_sdf.py options, whether the points keep their normal
 POISSON = "--compare poisson"
 
 
+def method_options(row, condition):
+    """A row's own options under a condition: without normals ours use --loss hotspot."""
+    if row != POISSON and not CONDITIONS[condition][1] and "--loss" not in row:
+        return f"{row} --loss hotspot".strip()
+    return row
+
+
 def options_of(row, condition):
-    """The sp_sdf.py options of a row under a condition: without normals ours use --loss hotspot."""
-    extra, normals = CONDITIONS[condition]
-    if row != POISSON and not normals and "--loss" not in row:
-        row = f"{row} --loss hotspot"
-    return f"{row} {extra}".strip()
+    """The sp_sdf.py options of a row under a condition: its own and the condition's."""
+    return f"{method_options(row, condition)} {CONDITIONS[condition][0]}".strip()
 
 
 def parse_args(argv):
@@ -56,11 +60,6 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
-def cell(runs, metric):
-    values = sorted(r[metric] for r in runs)
-    return f"{quality.number(statistics.median(values))} ({quality.number(values[0])}-{quality.number(values[-1])})"
-
-
 def same_run(row, condition, rows):
     """The first of rows that runs as `row` does under the condition (the same sp_sdf settings: with
     normals, --w-surface 3000 is the default loss's own weight), so that each run is fitted once."""
@@ -72,8 +71,7 @@ def method(row, condition, same):
     """A row's name in the tables: its options less the condition's, and the row it runs as, if another."""
     if row == POISSON:
         return "screened Poisson"
-    name = lambda r: quality.label(options_of(r, condition).replace(CONDITIONS[condition][0], "").strip())
-    mine, runs_as = name(row), name(same[row, condition])
+    mine, runs_as = (quality.label(method_options(r, condition)) for r in (row, same[row, condition]))
     return mine if mine == runs_as else f"{mine} (= {runs_as})"
 
 
@@ -104,8 +102,9 @@ def main():
             for row in rows:
                 mine, poisson = runs[name, row, c], runs[name, POISSON, c]
                 ratio = "" if row == POISSON else f"{median(poisson) / median(mine):.2f}"
-                print(f"| {name} ({mine[0]['truth']}) | {c} | {method(row, c, same)} | {cell(mine, 'chamfer')} | "
-                      f"{cell(mine, 'hausdorff')} | {max(r['components'] for r in mine)} | {ratio} |")
+                chamfer, hausdorff = (quality.median_cell(r[m] for r in mine) for m in ("chamfer", "hausdorff"))
+                print(f"| {name} ({mine[0]['truth']}) | {c} | {method(row, c, same)} | {chamfer} | {hausdorff} | "
+                      f"{max(r['components'] for r in mine)} | {ratio} |")
     print("\nPoisson's median Chamfer over ours: the median (min-max) over the inputs, and on how many inputs")
     print("each is closer beyond the seeds' range:\n")
     print("| condition | ours | Poisson / ours | ours closer | within | Poisson closer |")
