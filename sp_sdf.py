@@ -1108,23 +1108,27 @@ def camera(elevation, azimuth):
     return np.array([right, np.cross(to_viewer, right), to_viewer])
 
 def plot_compare(meshes, logs, path, up="z"):
-    """Side-by-side runs: a preview of each one's mesh and, below, their total losses."""
+    """Side-by-side runs: a preview of each one's mesh and, below, their total losses (none for
+    screened Poisson, which has no loss: alone, it gets no loss panel)."""
     plt, names = pyplot(), list(meshes)
-    fig = plt.figure(figsize=(max(2.6 * len(names), 6), 5.6), dpi=100, layout="tight")
-    grid = fig.add_gridspec(2, len(names), height_ratios=(1, 0.9))
-    loss_ax = fig.add_subplot(grid[1, :])
+    curves = any(logs.values())
+    fig = plt.figure(figsize=(max(2.6 * len(names), 6), 5.6 if curves else 3.0), dpi=100, layout="tight")
+    grid = fig.add_gridspec(2 if curves else 1, len(names), height_ratios=(1, 0.9) if curves else None)
     for i, name in enumerate(names):
         ax = fig.add_subplot(grid[0, i])
         ax.imshow(render_views(meshes[name], PREVIEW_VIEWS[:1], size=256, up=up)[0])
         # the colour of its loss curve; a long name on two lines, to stay over its panel
         ax.set_title(textwrap.fill(name, 30), color=f"C{i}", fontsize=10)
         ax.set_axis_off()
-        if rows := logs[name]:  # screened Poisson has none
-            loss_ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows],
-                         color=f"C{i}", lw=1, label=name)
-    loss_ax.set(yscale="log", xlabel="step", ylabel="total loss")
-    loss_ax.grid(True, alpha=0.3)
-    loss_ax.legend(fontsize=8)
+    if curves:
+        loss_ax = fig.add_subplot(grid[1, :])
+        for i, name in enumerate(names):
+            if rows := logs[name]:
+                loss_ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows],
+                             color=f"C{i}", lw=1, label=name)
+        loss_ax.set(yscale="log", xlabel="step", ylabel="total loss")
+        loss_ax.grid(True, alpha=0.3)
+        loss_ax.legend(fontsize=8)
     fig.savefig(path)
     plt.close(fig)
 
@@ -1350,16 +1354,23 @@ def run(cloud: PointCloud, s: Settings, out, input_path):
             "slice.png": lambda tmp: plot_slice(values, tmp, f"{name}: f on the plane {normal} = 0", (u, v)),
             "preview.png": lambda tmp: render_preview(mesh, tmp, name, preview_up(s, input_path))})
     writers["model.pt"] = lambda tmp: save_model(field, tmp)
+    return finish(cloud, s, out, writers, dict(field=field, mesh=mesh, log=log, train_seconds=seconds))
+
+def finish(cloud: PointCloud, s: Settings, out, writers, result):
+    """Write a run's outputs into the folder `out`; then, with a ground truth, measure its mesh and
+    write metrics.json. Returns `result` with its metrics (None without a ground truth)."""
     write_outputs(Path(out), writers)
-    metrics = None
+    result["metrics"] = None
     if cloud.gt_mesh is not None:
         t0 = time.perf_counter()
-        metrics = dict(mesh_metrics(mesh, cloud.gt_mesh, s.samples), train_seconds=round(seconds, 1))
+        metrics = dict(mesh_metrics(result["mesh"], cloud.gt_mesh, s.samples),
+                       train_seconds=round(result["train_seconds"], 1))
         print(f"metrics ({metrics['samples']} samples, {time.perf_counter() - t0:.0f} s): "
               + ", ".join(f"{k} {metrics[k]:.4g}" for k in ("chamfer", "hausdorff", "iou", "components")))
         write_outputs(Path(out), {"metrics.json": lambda tmp: write_json(tmp, metrics)})
+        result["metrics"] = metrics
     print(f"wrote {out}/")
-    return dict(field=field, mesh=mesh, log=log, metrics=metrics, train_seconds=seconds)
+    return result
 
 POISSON_DEPTH = 8  # pymeshlab's default: a 256^3 grid, as our meshing's
 
@@ -1395,12 +1406,7 @@ def run_poisson(cloud: PointCloud, s: Settings, out, input_path):
     if s.pictures:
         writers["preview.png"] = lambda tmp: render_preview(mesh, tmp, f"{Path(input_path).name}, screened Poisson",
                                                             preview_up(s, input_path))
-    metrics = None
-    if cloud.gt_mesh is not None:
-        metrics = dict(mesh_metrics(mesh, cloud.gt_mesh, s.samples), train_seconds=round(seconds, 1))
-        writers["metrics.json"] = lambda tmp: write_json(tmp, metrics)
-    write_outputs(Path(out), writers)
-    return dict(field=None, mesh=mesh, log=None, metrics=metrics, train_seconds=seconds)
+    return finish(cloud, s, out, writers, dict(field=None, mesh=mesh, log=None, train_seconds=seconds))
 
 def run_folder(out, name, seed, seeds):
     """Where a run writes: out/NAME/ (out/ itself for the single run), and in it seedS/ with --seeds."""

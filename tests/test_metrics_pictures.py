@@ -1,6 +1,7 @@
 """Tests of the Metrics and Pictures sections. Every expectation is derived by hand
 (geometry, or the statistics of uniform samples), never taken from the code's output."""
 import time
+import warnings
 from pathlib import Path
 
 import matplotlib.image
@@ -314,6 +315,19 @@ def test_plot_compare(tmp_path):
     logs = {"fine": fake_log(), "coarse": fake_log(200), "coarsest": fake_log(100)}
     sp_sdf.plot_compare({"fine": a, "coarse": b, "coarsest": c}, logs, path)
     read_png(path, 780, 560)
+
+
+def test_plot_compare_of_screened_poisson_alone_has_no_loss_panel(tmp_path):
+    """A run without a loss (log None: screened Poisson) gets a preview; alone, the picture is the
+    previews' row only, drawn without a warning (an empty legend warns); beside a fit, the fit's curve."""
+    path = tmp_path / "compare.png"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sp_sdf.plot_compare({"poisson": sphere(subdivisions=3)}, {"poisson": None}, path)
+    read_png(path, 600, 300)
+    sp_sdf.plot_compare({"poisson": sphere(subdivisions=3), "exp": sphere(subdivisions=2)},
+                        {"poisson": None, "exp": fake_log()}, path)
+    read_png(path, 600, 560)
 
 
 def test_compare_table():
