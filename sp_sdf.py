@@ -1111,19 +1111,19 @@ def plot_compare(meshes, logs, path, up="z"):
     """Side-by-side runs: a preview of each one's mesh and, below, their total losses (none for
     screened Poisson, which has no loss: alone, it gets no loss panel)."""
     plt, names = pyplot(), list(meshes)
-    curves = any(logs.values())
-    fig = plt.figure(figsize=(max(2.6 * len(names), 6), 5.6 if curves else 3.0), dpi=100, layout="tight")
-    grid = fig.add_gridspec(2 if curves else 1, len(names), height_ratios=(1, 0.9) if curves else None)
+    panels = 2 if any(logs.values()) else 1  # the previews' row, and the losses' if any run has one
+    fig = plt.figure(figsize=(max(2.6 * len(names), 6), 2.8 * panels), dpi=100, layout="tight")
+    grid = fig.add_gridspec(panels, len(names), height_ratios=(1, 0.9)[:panels])
     for i, name in enumerate(names):
         ax = fig.add_subplot(grid[0, i])
         ax.imshow(render_views(meshes[name], PREVIEW_VIEWS[:1], size=256, up=up)[0])
         # the colour of its loss curve; a long name on two lines, to stay over its panel
         ax.set_title(textwrap.fill(name, 30), color=f"C{i}", fontsize=10)
         ax.set_axis_off()
-    if curves:
+    if panels == 2:
         loss_ax = fig.add_subplot(grid[1, :])
         for i, name in enumerate(names):
-            if rows := logs[name]:
+            if rows := logs[name]:  # screened Poisson has none
                 loss_ax.plot([float(r["step"]) for r in rows], [float(r["total"]) for r in rows],
                              color=f"C{i}", lw=1, label=name)
         loss_ax.set(yscale="log", xlabel="step", ylabel="total loss")
@@ -1360,7 +1360,7 @@ def finish(cloud: PointCloud, s: Settings, out, writers, result):
     """Write a run's outputs into the folder `out`; then, with a ground truth, measure its mesh and
     write metrics.json. Returns `result` with its metrics (None without a ground truth)."""
     write_outputs(Path(out), writers)
-    result["metrics"] = None
+    metrics = None
     if cloud.gt_mesh is not None:
         t0 = time.perf_counter()
         metrics = dict(mesh_metrics(result["mesh"], cloud.gt_mesh, s.samples),
@@ -1368,9 +1368,8 @@ def finish(cloud: PointCloud, s: Settings, out, writers, result):
         print(f"metrics ({metrics['samples']} samples, {time.perf_counter() - t0:.0f} s): "
               + ", ".join(f"{k} {metrics[k]:.4g}" for k in ("chamfer", "hausdorff", "iou", "components")))
         write_outputs(Path(out), {"metrics.json": lambda tmp: write_json(tmp, metrics)})
-        result["metrics"] = metrics
     print(f"wrote {out}/")
-    return result
+    return dict(result, metrics=metrics)
 
 POISSON_DEPTH = 8  # pymeshlab's default: a 256^3 grid, as our meshing's
 
