@@ -10,9 +10,11 @@ loss (6) `--loss siren`, and `--loss hotspot`, which does not use the normals) a
 `python sp_sdf.py INPUT OPTIONS --seed S` would, and prints one Markdown row per run: Chamfer,
 Hausdorff and IoU against the ground truth, the volume against the ground truth's, the pieces
 and the ground truth's, as a mesh and on the grid (its exact SDF meshed as the fit's field is: a
-perfect field's pieces, where parts thinner than a cell break), the training time. Then a short
-table, a row per input: each cell the median Chamfer over the seeds, (min-max), and the most
-pieces of any seed. `--jobs 2` runs two fits at a time, each on one thread: the same runs to
+perfect field's pieces, where parts thinner than a cell break), how many of the extra pieces lie
+where the truth is narrower than a marching-cubes cell (a crevice or a thin part, which that grid
+cannot show as they are), the training time. Then a short table, a row per input (with the share
+of its surface that is that narrow): each cell the median Chamfer over the seeds, (min-max), the
+most pieces of any seed and, in brackets, the most not at a narrow place. `--jobs 2` runs two fits at a time, each on one thread: the same runs to
 rounding, in about 0.8 of the time. `--log FILE` appends each run's numbers to FILE as a JSON
 line and skips runs already there, so an interrupted hour resumes.
 
@@ -77,9 +79,39 @@ def fit(name, path, gt, options, seed, normals=True, on_grid=True, threads=None)
         result = (sp_sdf.run_poisson if method == "poisson" else sp_sdf.run)(cloud, s, out, path)
     truth = cloud.gt_mesh.copy()
     truth.merge_vertices()  # OBJ files may repeat a vertex per face; components() needs them shared
+    cell = 2 / (s.resolution - 1) / cloud.scale  # the marching-cubes grid's spacing, in the input's units
     return dict(result["metrics"], input=name, settings=options, seed=seed, normals=normals,
                 volume=float(result["mesh"].volume / truth.volume), truth=sp_sdf.components(truth),
+                narrow=narrow_pieces(result["mesh"], truth, cell), narrow_share=narrow_share(truth, cell, seed),
                 **(dict(truth_on_grid=pieces_on_grid(truth, cloud, s.resolution)) if on_grid else {}))
+
+
+def narrow_here(truth, points, normals, cell, steps=10):
+    """Where the truth is narrower than a marching-cubes cell at its surface points: stepping along
+    the outward normal up to one cell meets its solid again (a crevice), or stepping inward meets
+    the outside (a thin part). A grid of that spacing cannot show either as it is."""
+    offsets = cell * np.linspace(1 / steps, 1, steps)[:, None, None] * normals
+    crevice = sp_sdf.inside(truth, (points + offsets).reshape(-1, 3)).reshape(steps, -1).any(0)
+    thin = ~sp_sdf.inside(truth, (points - offsets).reshape(-1, 3)).reshape(steps, -1).all(0)
+    return crevice | thin
+
+
+def narrow_pieces(mesh, truth, cell):
+    """How many of the mesh's pieces, all but the largest (by area), lie where the truth is narrower than
+    a cell: narrow_here at the truth's nearest point to most of the piece's vertices."""
+    import igl
+    count = 0
+    for piece in sorted(mesh.split(only_watertight=False), key=lambda m: m.area)[:-1]:
+        _, face, nearest = igl.point_mesh_squared_distance(piece.vertices, truth.vertices,
+                                                           truth.faces.astype(np.int64))
+        count += narrow_here(truth, nearest, truth.face_normals[face], cell).mean() > 0.5
+    return int(count)
+
+
+def narrow_share(truth, cell, seed, samples=20_000):
+    """The share of the truth's outer surface (sample_mesh's points) where it is narrower than a cell."""
+    points, normals = sp_sdf.sample_mesh(truth, samples, seed)
+    return float(narrow_here(truth, points, normals, cell).mean())
 
 
 class ExactSDF(sp_sdf.torch.nn.Module):
@@ -167,15 +199,16 @@ def fit_all(wanted, jobs, log=None, key=lambda r: (r["input"], r["settings"], r[
 
 
 def print_tables(runs, settings):
-    rows = ["| input | settings | seed | Chamfer | Hausdorff | IoU | volume | pieces (truth, on the grid) "
+    rows = ["| input | settings | seed | Chamfer | Hausdorff | IoU | volume | pieces (narrow; truth, on the grid) "
             "| train s |",
             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in runs:
         rows.append(f"| {r['input']} | {label(r['settings'])} | {r['seed']} | {r['chamfer']:.4g} | "
                     f"{r['hausdorff']:.4g} | {r['iou']:.4f} | {r['volume']:.3f} | {r['components']} "
-                    f"({r['truth']}, {r.get('truth_on_grid', '?')}) | {r['train_seconds']:.0f} |")
+                    f"({r.get('narrow', '?')}; {r['truth']}, {r.get('truth_on_grid', '?')}) | {r['train_seconds']:.0f} |")
     print("\n".join(rows))
-    print("\nChamfer: median (min-max) over the seeds, and the most pieces:\n")
+    print("\nChamfer: median (min-max) over the seeds, and the most pieces (the most not where the truth is "
+          "narrower than a cell):\n")
     names = list(dict.fromkeys(r["input"] for r in runs))
     print("| input (pieces) | " + " | ".join(label(o) for o in settings) + " |")
     print("|---|" + "---:|" * len(settings))
@@ -186,12 +219,16 @@ def print_tables(runs, settings):
             if not mine:
                 cells.append("-")
                 continue
-            cells.append(f"{median_cell(r['chamfer'] for r in mine)}, {max(r['components'] for r in mine)}")
+            elsewhere = [r["components"] - r["narrow"] for r in mine if "narrow" in r]
+            cells.append(f"{median_cell(r['chamfer'] for r in mine)}, {max(r['components'] for r in mine)}"
+                         + (f" ({max(elsewhere)})" if elsewhere else ""))
         truth = next(r["truth"] for r in runs if r["input"] == name)
         on_grid = sorted({r["truth_on_grid"] for r in runs if r["input"] == name and "truth_on_grid" in r})
         lo, hi = (on_grid[0], on_grid[-1]) if on_grid else (None, None)
         grid = "" if lo is None else f"; {lo} on the grid" if lo == hi else f"; {lo}-{hi} on the grid"
-        print(f"| {name} ({truth}{grid}) | " + " | ".join(cells) + " |")
+        shares = [r["narrow_share"] for r in runs if r["input"] == name and "narrow_share" in r]
+        narrow = f"; {100 * statistics.median(shares):.2g} % narrow" if shares else ""
+        print(f"| {name} ({truth}{grid}{narrow}) | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

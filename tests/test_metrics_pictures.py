@@ -188,6 +188,25 @@ def test_the_exact_sdf_on_the_grid_is_a_spheres_and_breaks_what_is_thinner_than_
     assert quality.pieces_on_grid(trimesh.util.concatenate([two, slab]), cloud, 64) == 2
 
 
+
+def test_narrow_places_are_the_crevices_and_thin_parts_under_a_cell():
+    """tests/quality.py's narrow places, against geometry with known widths (cell 0.02): a ball has
+    none; a plate 0.01 thick is narrow all over but its rim (0.04 of its area: 4 * 2 * 0.01 / (8 +
+    0.08)); two unit cubes 0.005 apart are narrow on their facing faces, 2 of their 12. A speck in
+    their gap counts as narrow, one as near a plain face does not, nor does the largest piece."""
+    import quality
+    ball, plate = sphere(radius=0.5, subdivisions=4), trimesh.creation.box((2.0, 2.0, 0.01))
+    cubes = trimesh.util.concatenate([trimesh.creation.box((1, 1, 1)),
+                                      trimesh.creation.box((1, 1, 1)).apply_translation((1.005, 0, 0))])
+    assert quality.narrow_share(ball, 0.02, 0) == 0
+    assert abs(quality.narrow_share(plate, 0.02, 0) - (1 - 0.08 / 8.08)) < 0.01
+    assert abs(quality.narrow_share(cubes, 0.02, 0) - 2 / 12) < 0.01
+    fit = trimesh.util.concatenate([trimesh.creation.box((2.005, 1, 1)).apply_translation((0.5025, 0, 0)),
+                                    sphere(center=(0.5025, 0.2, 0.1), radius=0.002, subdivisions=1),
+                                    sphere(center=(0.0, 0.0, 0.51), radius=0.002, subdivisions=1)])
+    assert sp_sdf.components(fit) == 3
+    assert quality.narrow_pieces(fit, cubes, 0.02) == 1
+
 # ----------------------------------------------------------------------------
 # Pictures
 
