@@ -14,8 +14,8 @@ perfect field's pieces, where parts thinner than a cell break), how many of the 
 where the truth is narrower than a marching-cubes cell (a crevice or a thin part, which that grid
 cannot show as they are), the training time. Then a short table, a row per input (with the share
 of its surface that is that narrow): each cell the median Chamfer over the seeds, (min-max), the
-most pieces of any seed and, in brackets, the most not at a narrow place. `--jobs 2` runs two fits at a time, each on one thread: the same runs to
-rounding, in about 0.8 of the time. `--log FILE` appends each run's numbers to FILE as a JSON
+most pieces of any seed and, in brackets, the most not at a narrow place. `--jobs 2` runs two
+fits at a time, each on one thread: the same runs to rounding, in about 0.8 of the time. `--log FILE` appends each run's numbers to FILE as a JSON
 line and skips runs already there, so an interrupted hour resumes.
 
 The shipped shapes come with their ground truth (shapes/NAME_gt.ply); a mesh input is its own,
@@ -91,18 +91,25 @@ def narrow_here(truth, points, normals, cell, steps=10):
     the outward normal up to one cell meets its solid again (a crevice), or stepping inward meets
     the outside (a thin part). A grid of that spacing cannot show either as it is."""
     offsets = cell * np.linspace(1 / steps, 1, steps)[:, None, None] * normals
-    crevice = sp_sdf.inside(truth, (points + offsets).reshape(-1, 3)).reshape(steps, -1).any(0)
-    thin = ~sp_sdf.inside(truth, (points - offsets).reshape(-1, 3)).reshape(steps, -1).all(0)
-    return crevice | thin
+    out, within = sp_sdf.inside(truth, np.concatenate([points + offsets, points - offsets]).reshape(-1, 3)
+                                ).reshape(2, steps, -1)
+    return out.any(0) | ~within.all(0)  # a crevice | a thin part
 
 
 def narrow_pieces(mesh, truth, cell):
-    """How many of the mesh's pieces, all but the largest (by area), lie where the truth is narrower than
-    a cell: narrow_here at the truth's nearest point to most of the piece's vertices."""
+    """How many of the mesh's pieces (as sp_sdf.components() finds them), all but the largest by area,
+    lie where the truth is narrower than a cell: narrow_here at the truth's nearest point to most of the
+    piece's vertices."""
     import igl
+    import trimesh
+    pieces = trimesh.graph.connected_components(mesh.edges, min_len=1)  # vertex indices, a list per piece
+    piece_of = np.empty(len(mesh.vertices), np.int64)
+    for i, vertices in enumerate(pieces):
+        piece_of[vertices] = i
+    area = np.bincount(piece_of[mesh.faces[:, 0]], mesh.area_faces, len(pieces))
     count = 0
-    for piece in sorted(mesh.split(only_watertight=False), key=lambda m: m.area)[:-1]:
-        _, face, nearest = igl.point_mesh_squared_distance(piece.vertices, truth.vertices,
+    for i in np.argsort(area)[:-1]:
+        _, face, nearest = igl.point_mesh_squared_distance(mesh.vertices[pieces[i]], truth.vertices,
                                                            truth.faces.astype(np.int64))
         count += narrow_here(truth, nearest, truth.face_normals[face], cell).mean() > 0.5
     return int(count)

@@ -188,11 +188,9 @@ def test_the_exact_sdf_on_the_grid_is_a_spheres_and_breaks_what_is_thinner_than_
     assert quality.pieces_on_grid(trimesh.util.concatenate([two, slab]), cloud, 64) == 2
 
 
-
 def test_narrow_places_are_the_crevices_and_thin_parts_under_a_cell():
     """tests/quality.py's narrow places, against geometry with known widths (cell 0.02): a ball has
-    none; a plate 0.01 thick is narrow all over but its rim (0.04 of its area: 4 * 2 * 0.01 / (8 +
-    0.08)); two unit cubes 0.005 apart are narrow on their facing faces, 2 of their 12. A speck in
+    none; a plate 0.01 thick is narrow all over but its rim (0.08 of its area 8.08); two unit cubes 0.005 apart are narrow on their facing faces, 2 of their 12. A speck in
     their gap counts as narrow, one as near a plain face does not, nor does the largest piece."""
     import quality
     ball, plate = sphere(radius=0.5, subdivisions=4), trimesh.creation.box((2.0, 2.0, 0.01))
@@ -206,6 +204,7 @@ def test_narrow_places_are_the_crevices_and_thin_parts_under_a_cell():
                                     sphere(center=(0.0, 0.0, 0.51), radius=0.002, subdivisions=1)])
     assert sp_sdf.components(fit) == 3
     assert quality.narrow_pieces(fit, cubes, 0.02) == 1
+
 
 # ----------------------------------------------------------------------------
 # Pictures
